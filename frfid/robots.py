@@ -1,0 +1,412 @@
+"""Robot descriptions: kinematic parameters and the "true" joint dynamics of a rig.
+
+A robot is a TOML file (``data/robots/<name>.toml``, format documented in
+``docs/ROBOTS.md``). The built-in robots are ``master`` and ``slave``; any other file
+path works the same way, so a new robot is a new file.
+
+Per joint the "true" linear dynamics, from plant input u (N m) to joint angle y (rad), is
+
+    H_i(s) = K_i / (s (tau_i s + 1)) * F_i(s)
+
+with F_i an optional flexible mode of unit DC gain,
+
+    F_i(s) = (s^2/wa^2 + 2 za s/wa + 1) / (s^2/wr^2 + 2 zr s/wr + 1),
+
+wa, wr the anti-resonance and resonance in rad/s. The joints are coupled at the input
+by a matrix M (ones on the diagonal, small off-diagonal terms): y = diag(H_i) M u, so the
+true FRF matrix is ``H(jw) = diag(H_i(jw)) @ M`` (outputs x inputs).
+"""
+
+from __future__ import annotations
+
+import tomllib
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import control
+import numpy as np
+
+from frfid.errors import FrfidError
+
+__all__ = [
+    "BUILTIN_ROBOTS",
+    "FlexMode",
+    "JointDynamics",
+    "Kinematics",
+    "Robot",
+    "load_robot",
+    "parse_robot",
+]
+
+BUILTIN_ROBOTS = ("master", "slave")
+KINEMATIC_MODELS = {"serial3r": 3, "parallel3": 2}
+
+
+@dataclass(frozen=True)
+class FlexMode:
+    """A resonance/anti-resonance pair of unit DC gain (frequencies in Hz)."""
+
+    antiresonance_hz: float
+    antiresonance_damping: float
+    resonance_hz: float
+    resonance_damping: float
+
+    def tf(self) -> control.TransferFunction:
+        """Return F(s) as a :class:`control.TransferFunction` (s in rad/s)."""
+        wa = 2 * np.pi * self.antiresonance_hz
+        wr = 2 * np.pi * self.resonance_hz
+        num = [1 / wa**2, 2 * self.antiresonance_damping / wa, 1.0]
+        den = [1 / wr**2, 2 * self.resonance_damping / wr, 1.0]
+        return control.tf(num, den)
+
+
+@dataclass(frozen=True)
+class JointDynamics:
+    """The simulated rig's joint: linear part, imperfections and measurement controller.
+
+    Attributes
+    ----------
+    name : str
+    gain : float
+        K of K/(s (tau s + 1)), rad/(N m s).
+    tau_s : float
+        Mechanical time constant tau, s.
+    flex : FlexMode or None
+    coulomb_nm : float
+        Coulomb friction torque, N m.
+    saturation_nm : float
+        Actuator (DAC) limit on |u|, N m.
+    encoder_counts_per_rev : int
+        Encoder resolution at the joint; the quantisation step is 2 pi / counts rad.
+    noise_std_rad : float
+        Standard deviation of white sensor noise on the measured angle, rad.
+    excitation_rms_nm : float
+        Default RMS of the injected noise d for this joint, N m.
+    controller_num, controller_den : tuple of float
+        The stabilising measurement controller C(s), N m/rad, descending powers of s.
+    """
+
+    name: str
+    gain: float
+    tau_s: float
+    flex: FlexMode | None
+    coulomb_nm: float
+    saturation_nm: float
+    encoder_counts_per_rev: int
+    noise_std_rad: float
+    excitation_rms_nm: float
+    controller_num: tuple[float, ...]
+    controller_den: tuple[float, ...]
+
+    @property
+    def inertia(self) -> float:
+        """Physical inertia J = tau / K (kg m^2 per unit input)."""
+        return self.tau_s / self.gain
+
+    @property
+    def damping(self) -> float:
+        """Physical viscous damping b = 1 / K (N m s / rad)."""
+        return 1.0 / self.gain
+
+    @property
+    def quantisation_rad(self) -> float:
+        """Encoder quantisation step, rad."""
+        return 2 * np.pi / self.encoder_counts_per_rev
+
+    def rigid_tf(self) -> control.TransferFunction:
+        """The second-order part K / (s (tau s + 1)), u in N m to y in rad."""
+        return control.tf([self.gain], [self.tau_s, 1.0, 0.0])
+
+    def linear_tf(self) -> control.TransferFunction:
+        """The full linear part: second-order part times the flexible mode, if any."""
+        h = self.rigid_tf()
+        return h * self.flex.tf() if self.flex is not None else h
+
+    def controller_tf(self) -> control.TransferFunction:
+        """The measurement controller C(s), continuous time."""
+        return control.tf(list(self.controller_num), list(self.controller_den))
+
+
+@dataclass(frozen=True)
+class Kinematics:
+    """Kinematic parameters.
+
+    ``model`` is ``"serial3r"`` (planar 3R arm: three link lengths) or ``"parallel3"``
+    (parallel robot on a rotating base: two link lengths and the frame offset
+    (x0, y0)). Lengths in m. See :mod:`frfid.kinematics`.
+    """
+
+    model: str
+    link_lengths_m: tuple[float, ...]
+    offset_m: tuple[float, float] = (0.0, 0.0)
+    elbow: int = 1
+
+
+@dataclass(frozen=True)
+class Robot:
+    """A robot: kinematics, per-joint dynamics and input coupling.
+
+    Use :func:`load_robot` to read one. ``source_text`` is the file's text, stored in every
+    frfid file made from this robot.
+    """
+
+    name: str
+    description: str
+    kinematics: Kinematics
+    joints: tuple[JointDynamics, ...]
+    coupling: np.ndarray
+    friction_velocity_rad_s: float
+    source_text: str = field(repr=False)
+    source: str = ""
+
+    @property
+    def n_joints(self) -> int:
+        """Number of joints n."""
+        return len(self.joints)
+
+    def true_frf(self, freq_hz: np.ndarray) -> np.ndarray:
+        """The true linear FRF matrix of the rig.
+
+        Parameters
+        ----------
+        freq_hz : array_like, shape (F,)
+            Frequencies in Hz.
+
+        Returns
+        -------
+        H : ndarray, shape (n, n, F), complex
+            ``H[i, j, f]``: joint angle i (rad) per unit input torque j (N m),
+            ``diag(H_i(j 2 pi f)) @ M``.
+
+        Examples
+        --------
+        >>> robot = load_robot("slave")
+        >>> robot.true_frf([1.0, 10.0]).shape
+        (3, 3, 2)
+        """
+        freq_hz = np.atleast_1d(np.asarray(freq_hz, dtype=float))
+        s = 2j * np.pi * freq_hz
+        diag = np.array([_eval_tf(j.linear_tf(), s) for j in self.joints])  # (n, F)
+        return diag[:, None, :] * self.coupling[:, :, None]
+
+    def controller_frf(self, freq_hz: np.ndarray) -> np.ndarray:
+        """The measurement controllers C_k(j 2 pi f), shape (n, F), N m/rad."""
+        s = 2j * np.pi * np.atleast_1d(np.asarray(freq_hz, dtype=float))
+        return np.array([_eval_tf(j.controller_tf(), s) for j in self.joints])
+
+
+def _eval_tf(sys: control.TransferFunction, s: np.ndarray) -> np.ndarray:
+    num = np.asarray(sys.num[0][0], dtype=float)
+    den = np.asarray(sys.den[0][0], dtype=float)
+    return np.polyval(num, s) / np.polyval(den, s)
+
+
+def load_robot(name_or_path: str | Path) -> Robot:
+    """Load a built-in robot by name or a robot TOML file by path.
+
+    Parameters
+    ----------
+    name_or_path : str or Path
+        ``"master"``, ``"slave"`` or the path of a ``.toml`` robot file.
+
+    Returns
+    -------
+    Robot
+
+    Raises
+    ------
+    FrfidError
+        Unknown robot, unreadable file, or a field that is missing or out of range
+        (the message names the file and the field).
+
+    Examples
+    --------
+    >>> load_robot("slave").n_joints
+    3
+    """
+    text, source = _robot_text(name_or_path)
+    return parse_robot(text, source)
+
+
+def _robot_text(name_or_path: str | Path) -> tuple[str, str]:
+    key = str(name_or_path)
+    if key in BUILTIN_ROBOTS:
+        ref = resources.files("frfid_data").joinpath("robots", f"{key}.toml")
+        return ref.read_text(encoding="utf-8"), f"{key}.toml"
+    path = Path(key)
+    if not path.suffix == ".toml":
+        raise FrfidError(
+            f"--robot {key}: expected one of {', '.join(BUILTIN_ROBOTS)} or a .toml file"
+        )
+    if not path.is_file():
+        raise FrfidError(f"{path}: robot file not found")
+    try:
+        return path.read_text(encoding="utf-8"), str(path)
+    except (OSError, UnicodeDecodeError) as exc:
+        raise FrfidError(f"{path}: cannot read robot file ({exc})") from None
+
+
+def parse_robot(text: str, source: str = "<string>") -> Robot:
+    """Parse and validate the text of a robot TOML file (see :func:`load_robot`)."""
+    try:
+        doc = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise FrfidError(f"{source}: not valid TOML ({exc})") from None
+    r = _Reader(doc, source)
+    if r.int("format_version", lo=1) != 1:
+        raise FrfidError(f"{source}: format_version: expected 1")
+    kin = _parse_kinematics(r.sub("kinematics"))
+    joint_tables = r.list_of_tables("joints")
+    joints = tuple(_parse_joint(r.sub_item("joints", i, t)) for i, t in enumerate(joint_tables))
+    n = len(joints)
+    if n != 3:
+        raise FrfidError(f"{source}: joints: expected 3 [[joints]] tables, got {n}")
+    rig = r.sub("rig")
+    coupling = rig.matrix("coupling", n)
+    if not np.allclose(np.diag(coupling), 1.0):
+        raise FrfidError(f"{source}: rig.coupling: expected ones on the diagonal")
+    return Robot(
+        name=r.str("name"),
+        description=r.str("description", default=""),
+        kinematics=kin,
+        joints=joints,
+        coupling=coupling,
+        friction_velocity_rad_s=rig.float("friction_velocity_rad_s", positive=True),
+        source_text=text,
+        source=source,
+    )
+
+
+def _parse_kinematics(r: _Reader) -> Kinematics:
+    model = r.str("model")
+    if model not in KINEMATIC_MODELS:
+        raise FrfidError(
+            f"{r.where('model')}: expected one of {', '.join(KINEMATIC_MODELS)}, got {model!r}"
+        )
+    lengths = r.floats("link_lengths_m", KINEMATIC_MODELS[model], positive=True)
+    offset = r.floats("offset_m", 2, default=(0.0, 0.0))
+    elbow = r.int("elbow", default=1)
+    if elbow not in (-1, 1):
+        raise FrfidError(f"{r.where('elbow')}: expected 1 or -1, got {elbow}")
+    return Kinematics(model, tuple(lengths), (offset[0], offset[1]), elbow)
+
+
+def _parse_joint(r: _Reader) -> JointDynamics:
+    flex = None
+    if "flex" in r.doc:
+        f = r.sub("flex")
+        flex = FlexMode(
+            f.float("antiresonance_hz", positive=True),
+            f.float("antiresonance_damping", positive=True),
+            f.float("resonance_hz", positive=True),
+            f.float("resonance_damping", positive=True),
+        )
+    c = r.sub("controller")
+    num = c.floats("num")
+    den = c.floats("den")
+    if len(num) > len(den) or den[0] == 0:
+        raise FrfidError(f"{c.where('den')}: expected a proper controller, len(num) <= len(den)")
+    return JointDynamics(
+        name=r.str("name"),
+        gain=r.float("gain", positive=True),
+        tau_s=r.float("tau_s", positive=True),
+        flex=flex,
+        coulomb_nm=r.float("coulomb_nm", nonneg=True),
+        saturation_nm=r.float("saturation_nm", positive=True),
+        encoder_counts_per_rev=r.int("encoder_counts_per_rev", lo=1),
+        noise_std_rad=r.float("noise_std_rad", nonneg=True),
+        excitation_rms_nm=r.float("excitation_rms_nm", positive=True),
+        controller_num=tuple(num),
+        controller_den=tuple(den),
+    )
+
+
+_MISSING: Any = object()
+
+
+class _Reader:
+    """Typed access to a TOML table that names ``file: table.key`` in every error."""
+
+    def __init__(self, doc: dict, source: str, prefix: str = "") -> None:
+        self.doc, self.source, self.prefix = doc, source, prefix
+
+    def where(self, key: str) -> str:
+        return f"{self.source}: {self.prefix}{key}"
+
+    def _get(self, key: str, default: Any) -> Any:
+        if key in self.doc:
+            return self.doc[key]
+        if default is _MISSING:
+            raise FrfidError(f"{self.where(key)}: missing")
+        return default
+
+    def sub(self, key: str) -> _Reader:
+        val = self._get(key, _MISSING)
+        if not isinstance(val, dict):
+            raise FrfidError(f"{self.where(key)}: expected a table")
+        return _Reader(val, self.source, f"{self.prefix}{key}.")
+
+    def list_of_tables(self, key: str) -> list[dict]:
+        val = self._get(key, _MISSING)
+        if not isinstance(val, list) or not all(isinstance(t, dict) for t in val):
+            raise FrfidError(f"{self.where(key)}: expected an array of tables [[{key}]]")
+        return val
+
+    def sub_item(self, key: str, i: int, table: dict) -> _Reader:
+        return _Reader(table, self.source, f"{self.prefix}{key}[{i}].")
+
+    def str(self, key: str, default: Any = _MISSING) -> str:
+        val = self._get(key, default)
+        if not isinstance(val, str):
+            raise FrfidError(f"{self.where(key)}: expected a string")
+        return val
+
+    def int(self, key: str, default: Any = _MISSING, lo: int | None = None) -> int:
+        val = self._get(key, default)
+        if isinstance(val, bool) or not isinstance(val, int) or (lo is not None and val < lo):
+            bound = f" >= {lo}" if lo is not None else ""
+            raise FrfidError(f"{self.where(key)}: expected an integer{bound}, got {val!r}")
+        return val
+
+    def float(
+        self, key: str, default: Any = _MISSING, positive: bool = False, nonneg: bool = False
+    ) -> float:
+        val = self._get(key, default)
+        ok = isinstance(val, int | float) and not isinstance(val, bool) and np.isfinite(val)
+        if ok and positive:
+            ok = val > 0
+        if ok and nonneg:
+            ok = val >= 0
+        if not ok:
+            kind = "a positive" if positive else "a non-negative" if nonneg else "a finite"
+            raise FrfidError(f"{self.where(key)}: expected {kind} number, got {val!r}")
+        return float(val)
+
+    def floats(
+        self, key: str, length: int | None = None, default: Any = _MISSING, positive: bool = False
+    ) -> list[float]:
+        val = self._get(key, default)
+        ok = isinstance(val, list | tuple) and len(val) > 0 and all(
+            isinstance(v, int | float) and not isinstance(v, bool) and np.isfinite(v) for v in val
+        )
+        if ok and length is not None:
+            ok = len(val) == length
+        if ok and positive:
+            ok = all(v > 0 for v in val)
+        if not ok:
+            size = f"{length} " if length is not None else ""
+            sign = "positive " if positive else ""
+            raise FrfidError(f"{self.where(key)}: expected a list of {size}{sign}numbers, got {val!r}")
+        return [float(v) for v in val]
+
+    def matrix(self, key: str, n: int) -> np.ndarray:
+        val = self._get(key, _MISSING)
+        try:
+            arr = np.asarray(val, dtype=float)
+        except (TypeError, ValueError):
+            arr = np.empty(0)
+        if arr.shape != (n, n) or not np.all(np.isfinite(arr)):
+            raise FrfidError(f"{self.where(key)}: expected a {n}x{n} matrix of numbers")
+        return arr
