@@ -398,7 +398,9 @@ class _Reader:
         if not ok:
             size = f"{length} " if length is not None else ""
             sign = "positive " if positive else ""
-            raise FrfidError(f"{self.where(key)}: expected a list of {size}{sign}numbers, got {val!r}")
+            raise FrfidError(
+                f"{self.where(key)}: expected a list of {size}{sign}numbers, got {val!r}"
+            )
         return [float(v) for v in val]
 
     def matrix(self, key: str, n: int) -> np.ndarray:
