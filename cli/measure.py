@@ -1,0 +1,387 @@
+"""CLI for the measure stage: ``frfid measure`` (simulated rig or imported record), ``frfid show``.
+
+Parsing, calling the library and printing only; the numerics live in :mod:`frfid.measure`.
+"""
+
+from __future__ import annotations
+
+import json
+from enum import StrEnum
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+from rich import box
+from rich.table import Table
+
+from frfid.errors import FrfidError
+from frfid_cli.common import console, print_json, progress_bar, user_errors
+
+__all__ = ["register"]
+
+
+class ExcitationKind(StrEnum):
+    noise = "noise"
+    multisine = "multisine"
+
+
+class Phases(StrEnum):
+    random = "random"
+    schroeder = "schroeder"
+
+
+DEFAULT_FS_HZ = 4000.0
+DEFAULT_DURATION_S = 100.0
+DEFAULT_BAND_HZ = (0.1, 200.0)
+
+MEASURE_HELP = (
+    "Identify the plant FRFs: closed-loop experiments on the simulated rig, or import a"
+    " recorded rig.\n\n"
+    "Rig: frfid measure --robot slave. One experiment per joint: noise injected at that"
+    " joint's controller output, all joints recorded; both routes H = PS/S and"
+    " H = (1/S - 1)/C. Writes data/<robot>.h5.\n\n"
+    "Import: frfid measure --from rec.mat --excitation Voltage --input Force"
+    ' --output "Acceleration\\[1]" --out rec.h5. Route PS/S with the excitation (injected'
+    " noise d or a reference r) as the common reference."
+)
+
+
+def register(app: typer.Typer) -> None:
+    """Add ``measure`` and ``show`` to the application."""
+    app.command("measure", no_args_is_help=True, help=MEASURE_HELP)(measure)
+    app.command("show", no_args_is_help=True)(show)
+
+
+def measure(
+    robot: Annotated[
+        str | None,
+        typer.Option(
+            "--robot",
+            help="Robot to measure on the simulated rig: master, slave, or a robot .toml file.",
+            show_default=False,
+        ),
+    ] = None,
+    from_file: Annotated[
+        Path | None,
+        typer.Option(
+            "--from",
+            help="Import a recorded rig instead: a CSV (header row), MAT v5/v7.3 or HDF5 file.",
+            show_default=False,
+        ),
+    ] = None,
+    excitation: Annotated[
+        str | None,
+        typer.Option(
+            help="With --from: the excitation signal (injected noise d or reference r),"
+            " NAME or NAME\\[k] (row/column k, 0-based, of a matrix; the long axis is time).",
+            show_default=False,
+        ),
+    ] = None,
+    input_: Annotated[
+        str | None,
+        typer.Option("--input", help="With --from: the plant input u, NAME or NAME\\[k].",
+                     show_default=False),
+    ] = None,
+    output: Annotated[
+        str | None,
+        typer.Option(
+            help="With --from: the plant output y, NAME or NAME\\[k].", show_default=False
+        ),
+    ] = None,
+    fs: Annotated[
+        float | None,
+        typer.Option(
+            help="Sample rate in Hz. Rig: default 4000. --from: taken from the file (fs, Fs or"
+            " a time vector t/time); give it when the file has none (it must agree if both).",
+            show_default=False,
+        ),
+    ] = None,
+    duration: Annotated[
+        float, typer.Option(help="Rig: length of each joint's experiment, s.")
+    ] = DEFAULT_DURATION_S,
+    seed: Annotated[int, typer.Option(help="Rig: random seed (same seed, same numbers).")] = 0,
+    excitation_kind: Annotated[
+        ExcitationKind,
+        typer.Option(
+            help="noise: band-limited Gaussian noise; multisine: periodic multisine, FRF on"
+            " the excited lines averaged over periods (--from: the record is a multisine of"
+            " --period).",
+        ),
+    ] = ExcitationKind.noise,
+    amplitude: Annotated[
+        float | None,
+        typer.Option(
+            help="Rig: RMS of the injected torque d, N m (default: each joint's"
+            " excitation_rms_nm from the robot file).",
+            show_default=False,
+        ),
+    ] = None,
+    band: Annotated[
+        tuple[float, float],
+        typer.Option(
+            help="Rig: excitation band FMIN FMAX in Hz (noise pass band or multisine lines)."
+        ),
+    ] = DEFAULT_BAND_HZ,
+    period: Annotated[
+        float,
+        typer.Option(help="Multisine period, s (rig: the generated one; --from: the record's)."),
+    ] = 1.0,
+    transient_periods: Annotated[
+        int, typer.Option(help="Multisine: leading periods dropped as transient.")
+    ] = 1,
+    phases: Annotated[
+        Phases, typer.Option(help="Rig multisine phases: random or schroeder (low crest factor).")
+    ] = Phases.random,
+    nperseg: Annotated[
+        int | None,
+        typer.Option(
+            help="Welch segment length, samples (default: chosen from the record length;"
+            " sets the frequency resolution fs/nperseg Hz).",
+            show_default=False,
+        ),
+    ] = None,
+    window: Annotated[
+        str, typer.Option(help="Welch window (any scipy.signal.get_window name: hann, boxcar...).")
+    ] = "hann",
+    overlap: Annotated[
+        float, typer.Option(help="Welch segment overlap as a fraction of nperseg, 0 <= x < 1.")
+    ] = 0.5,
+    out: Annotated[
+        Path | None,
+        typer.Option(
+            help="Measurement file to write (HDF5). Default data/<robot>.h5, or"
+            " data/<record name>.h5 with --from.",
+            show_default=False,
+        ),
+    ] = None,
+    force: Annotated[bool, typer.Option("--force", help="Replace an existing --out file.")] = False,
+    json_out: Annotated[
+        bool, typer.Option("--json", help="Print the summary as JSON instead of a table.")
+    ] = False,
+    plot: Annotated[
+        Path | None,
+        typer.Option(help="Write Bode and coherence plots (PNG) into this folder.",
+                     show_default=False),
+    ] = None,
+) -> None:
+    """Identify the plant FRFs: closed-loop experiments on the simulated rig, or a recorded rig.
+
+    Rig: frfid measure --robot slave (one experiment per joint, noise injected at the
+    controller output, both routes H = PS/S and H = (1/S - 1)/C).
+
+    Import: frfid measure --from rec.mat --excitation Voltage --input Force
+    --output "Acceleration[1]" --out f16.h5 (route PS/S with the excitation as reference).
+    """
+    from frfid.measure import workflow
+
+    with user_errors():
+        spectral = workflow.spectral_settings(window=window, nperseg=nperseg, overlap=overlap)
+        workflow.check_plot_folder(plot)
+        if (robot is None) == (from_file is None):
+            raise FrfidError("expected exactly one of --robot NAME|FILE.toml and --from FILE")
+        import_options = (("--excitation", excitation), ("--input", input_), ("--output", output))
+        if from_file is not None:
+            missing = [name for name, value in import_options if value is None]
+            if missing:
+                raise FrfidError(f"--from {from_file}: missing {', '.join(missing)}")
+            result = workflow.measure_record_to_file(
+                from_file,
+                excitation=excitation,
+                input=input_,
+                output=output,
+                out=out if out is not None else Path("data") / f"{from_file.stem}.h5",
+                fs_hz=fs,
+                spectral=spectral,
+                multisine_period_s=period if excitation_kind is ExcitationKind.multisine else None,
+                transient_periods=transient_periods,
+                force=force,
+            )
+        else:
+            for name, value in import_options:
+                if value is not None:
+                    raise FrfidError(f"{name}: only with --from FILE (importing a record)")
+            rob = workflow.load(robot)
+            spec = workflow.excitation_spec(
+                kind=excitation_kind.value,
+                rms_nm=amplitude,
+                band_hz=band,
+                period_s=period,
+                phases=phases.value,
+                transient_periods=transient_periods,
+            )
+            with progress_bar(f"measuring {rob.name}", enabled=not json_out) as update:
+                result = workflow.measure_robot_to_file(
+                    rob,
+                    spec,
+                    out=out if out is not None else Path("data") / f"{rob.name}.h5",
+                    fs_hz=fs if fs is not None else DEFAULT_FS_HZ,
+                    duration_s=duration,
+                    seed=seed,
+                    spectral=spectral,
+                    force=force,
+                    progress=update,
+                )
+        plots = workflow.plot(result, plot) if plot is not None else []
+    if json_out:
+        print_json({**result.summary_json(), "plots": [str(p) for p in plots]})
+        return
+    _print_summary(result)
+    for p in plots:
+        console.print(f"plot: {p}", highlight=False)
+
+
+def _print_summary(result: Any) -> None:
+    s = result.settings
+    if s.get("method") == "multisine":
+        how = (f"multisine, {s['lines']} lines, {s['periods_averaged']} periods averaged,"
+               f" {s['resolution_hz']:.4g} Hz resolution")
+    else:
+        how = (f"Welch, {s['window']} window, nperseg {s['nperseg']}, overlap {s['overlap']:g},"
+               f" {s['resolution_hz']:.4g} Hz resolution")
+    table = Table(
+        title=f"{result.title}: {how}", title_justify="left", box=box.SIMPLE_HEAD,
+        show_edge=False, pad_edge=False, padding=(0, 1, 0, 0),
+    )
+    # Short headers so the table fits 80 columns; the legend below says what they are.
+    for col in ("joint", "excited Hz", "coherent Hz", "coh", "routes", "coupl", "slope lo",
+                "slope hi"):
+        table.add_column(col, justify="left" if col == "joint" else "right", no_wrap=True)
+    for row, band in zip(result.joints, result.excited_band_hz, strict=True):
+        table.add_row(
+            f"{row['joint']} {row['name']}"[:12],
+            _band(band),
+            _band(row.get("band_hz")),
+            _num(row.get("median_coherence"), "{:.3f}"),
+            _num(row.get("route_agreement"), "{:.2%}"),
+            _num(row.get("coupling"), "{:.3f}"),
+            _num(row.get("slope_low"), "{:+.2f}"),
+            _num(row.get("slope_high"), "{:+.2f}"),
+        )
+    console.print(table)
+    console.print(
+        "coh: median coherence over the excited band; routes: median |H - H_sens| / |H| over"
+        " the coherent band; coupl: largest median off-diagonal |H_ij| / |H_ii|; slopes of"
+        " |H_jj| in decades/decade at the low and high end of the coherent band.",
+        highlight=False, markup=False, style="dim",
+    )
+    for w in result.warnings:
+        console.print(f"warning: {w}", style="yellow", highlight=False, markup=False)
+    console.print(f"wrote {result.path}", highlight=False, markup=False)
+
+
+def _band(band: Any) -> str:
+    return "-" if not band else f"{band[0]:.3g}-{band[1]:.4g}"
+
+
+def _num(value: float | None, fmt: str) -> str:
+    return "-" if value is None else fmt.format(value)
+
+
+def show(
+    file: Annotated[Path, typer.Argument(help="An frfid HDF5 file (measurement, fit, tune).")],
+    json_out: Annotated[
+        bool, typer.Option("--json", help="Print the description as JSON.")
+    ] = False,
+) -> None:
+    """Summarise an frfid file: what it holds and from which settings."""
+    from frfid.measure.store import describe_file
+
+    with user_errors():
+        info = describe_file(file)
+    if json_out:
+        print_json(info)
+        return
+    for line in _describe_lines(info):
+        console.print(line, highlight=False, markup=False, soft_wrap=True)
+
+
+def _describe_lines(info: dict[str, Any]) -> list[str]:
+    head = f"{info['file']}:"
+    if info.get("format") == "frfid":
+        head += f" frfid format {info.get('format_version')}"
+    else:
+        head += " HDF5 (no frfid root attrs)"
+    for key, label in (("robot", "robot"), ("created", "created"), ("frfid_version", "frfid")):
+        if key in info:
+            head += f", {label} {info[key]}"
+    lines = [head]
+    contents = info.get("contents", {})
+    order = ["robot", "experiment", "controller", "frf", "fit", "tune"]
+    groups = sorted(info.get("groups", []), key=lambda g: (order.index(g) if g in order else 99, g))
+    for group in groups:
+        entry = contents.get(group)
+        if group == "robot" and isinstance(entry, dict) and "chars" in entry:
+            text = entry.get("name") or "?"
+            if entry.get("description"):
+                text += f": {entry['description']}"
+            lines.append(f"/robot: {text}")
+        elif group == "experiment":
+            lines += _experiment_lines(entry)
+        elif group == "controller":
+            lines.append("/controller: measurement controller C(s) = num/den per joint")
+            for k, v in entry.items():
+                disc = f", discrete form at {v['fs_hz']:g} Hz" if "fs_hz" in v else ""
+                lines.append(f"    {k}: {_poly(v.get('num'))} / {_poly(v.get('den'))}{disc}")
+        elif group == "frf":
+            lines += _frf_lines(entry)
+        else:
+            lines += _generic_lines(group, entry)
+    return lines
+
+
+def _experiment_lines(e: dict[str, Any]) -> list[str]:
+    joints = e.get("joints", [])
+    line = f"/experiment: {len(joints)} experiment(s), joint(s) {', '.join(map(str, joints))}"
+    if "samples" in e:
+        line += f"; {e['samples']} samples x {e.get('channels', '?')} channels"
+    if e.get("fs_hz") is not None:
+        line += f"; fs {e['fs_hz']:g} Hz, {e.get('duration_s', 0):g} s each"
+    out = [line, f"    excitation: {_kv(e.get('excitation') or {})}"]
+    extra = {k: v for k, v in e.items()
+             if k not in ("fs_hz", "duration_s", "joints", "excitation", "samples", "channels")}
+    if extra:
+        out.append(f"    {_kv(extra)}")
+    return out
+
+
+def _frf_lines(e: dict[str, Any]) -> list[str]:
+    shape = "x".join(str(s) for s in e.get("shape", [])) or "?"
+    line = f"/frf: {shape} FRF, {e.get('lines', '?')} lines"
+    if "freq_min_hz" in e:
+        line += f", {e['freq_min_hz']:.4g}..{e['freq_max_hz']:.4g} Hz"
+    out = [line, f"    datasets: {', '.join(e.get('datasets', []))}"]
+    settings = dict(e.get("settings") or {})
+    routes = settings.pop("routes", None)
+    out.append(f"    settings: {_kv(settings)}")
+    if isinstance(routes, dict):
+        out += [f"    {name}: {text}" for name, text in routes.items()]
+    return out
+
+
+def _generic_lines(name: str, e: Any, indent: str = "") -> list[str]:
+    if not isinstance(e, dict):
+        return [f"{indent}/{name}: {json.dumps(e, default=str)}"]
+    if "shape" in e and "dtype" in e:
+        return [f"{indent}/{name}: {tuple(e['shape'])} {e['dtype']}"]
+    out = [f"{indent}/{name}:"]
+    if "attrs" in e:
+        out.append(f"{indent}    {_kv(e['attrs'])}")
+    members = e.get("members")
+    if isinstance(members, dict):
+        for child, sub in members.items():
+            out += _generic_lines(child, sub, indent + "    ")
+    elif members:
+        out.append(f"{indent}    members: {', '.join(members)}")
+    return out
+
+
+def _kv(d: dict[str, Any]) -> str:
+    return " ".join(
+        f"{k}={v if isinstance(v, str) else json.dumps(v, default=str)}" for k, v in d.items()
+    )
+
+
+def _poly(coeffs: Any) -> str:
+    if not coeffs:
+        return "?"
+    return "[" + " ".join(f"{c:.4g}" for c in coeffs) + "]"

@@ -1,0 +1,244 @@
+"""CLI for the tune stage: ``frfid tune [FILE]``.
+
+Parsing, calling the library and printing only; the numerics live in :mod:`frfid.tune`.
+"""
+
+from __future__ import annotations
+
+from enum import StrEnum
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+from rich.table import Table
+
+from frfid.errors import FrfidError
+from frfid_cli.common import console, err_console, fail, print_json, progress_bar, user_errors
+
+__all__ = ["register"]
+
+DEFAULT_FILE = Path("data/slave.h5")
+
+
+class Basis(StrEnum):
+    model = "model"
+    frf = "frf"
+
+
+def register(app: typer.Typer) -> None:
+    """Add ``tune`` to the application."""
+    app.command("tune")(tune)
+
+
+def tune(
+    file: Annotated[
+        Path | None,
+        typer.Argument(
+            help="frfid HDF5 file with /fit (for --on model) and/or /frf. Default"
+            " data/slave.h5.",
+            show_default=False,
+        ),
+    ] = None,
+    robot: Annotated[
+        str | None,
+        typer.Option(help="Shortcut for the file data/<ROBOT>.h5 (master or slave).",
+                     show_default=False),
+    ] = None,
+    joint: Annotated[
+        int | None,
+        typer.Option(help="Tune only this joint (1-based). Default: every joint.",
+                     show_default=False),
+    ] = None,
+    bandwidth: Annotated[
+        float,
+        typer.Option(help="Wanted open-loop gain crossover in Hz (|L| = 1 there).")
+    ] = 4.0,
+    phase_margin: Annotated[
+        float,
+        typer.Option(help="Phase-margin target at the crossover, deg (0-90)."),
+    ] = 45.0,
+    on: Annotated[
+        Basis,
+        typer.Option(help="Design on the fitted model (/fit) or directly on the measured FRF"
+                     " lines (/frf, non-parametric)."),
+    ] = Basis.model,
+    integrator_ratio: Annotated[
+        float,
+        typer.Option(help="Integrator zero wi = 2 pi bandwidth / this (costs atan(1/ratio)"
+                     " of phase at crossover: 11.3 deg for 5)."),
+    ] = 5.0,
+    lowpass_ratio: Annotated[
+        float,
+        typer.Option(help="Low-pass pole wlp = 2 pi bandwidth x this (costs atan(1/ratio)"
+                     " at crossover)."),
+    ] = 5.0,
+    max_lead_ratio: Annotated[
+        float,
+        typer.Option(help="Cap on the lead's pole/zero ratio wp/wz (20: at most 64.8 deg of"
+                     " lead, 26 dB of extra high-frequency gain)."),
+    ] = 20.0,
+    rate: Annotated[
+        float,
+        typer.Option(help="Sample rate of the discrete controller in Hz (Tustin, prewarped at"
+                     " the crossover)."),
+    ] = 1000.0,
+    min_coherence: Annotated[
+        float,
+        typer.Option(help="FRF lines with a lower coherence are not used (0 keeps all)."),
+    ] = 0.8,
+    best_effort: Annotated[
+        bool,
+        typer.Option("--best-effort", help="When the phase-margin target is out of reach, save"
+                     " the best achievable controller (with a warning) instead of failing."),
+    ] = False,
+    force: Annotated[
+        bool, typer.Option("--force", help="Replace existing /tune/joint<k> groups.")
+    ] = False,
+    dry_run: Annotated[
+        bool, typer.Option("--dry-run", help="Design and check, but do not write the file.")
+    ] = False,
+    json_out: Annotated[bool, typer.Option("--json", help="Print the results as JSON.")] = False,
+    plot: Annotated[
+        Path | None,
+        typer.Option(help="Write one PNG per joint into this folder: open-loop Bode (model and"
+                     " FRF) with margins, |S| and |T|, Nyquist, step response.",
+                     show_default=False),
+    ] = None,
+) -> None:
+    """Design each joint's controller C(s) = k (s/wz+1)/(s/wp+1) (s+wi)/s 1/(s/wlp+1).
+
+    The open loop L = H C crosses 0 dB at --bandwidth exactly (on the data it is designed
+    on) with the --phase-margin target; the same controller is checked on the fitted model
+    (margins, closed-loop poles) and on the FRF (margins, Nyquist count), and sampled at
+    --rate. Results go to /tune/joint<k>. A target that is out of reach, or a controller
+    that does not stabilise its plant, is reported and nothing is saved (exit status 2).
+    """
+    from frfid.tune.design import DesignSpec
+    from frfid.tune.evaluate import tune_joint
+    from frfid.tune.plots import plot_tune
+    from frfid.tune.store import existing_tunes, read_joint_plants, write_tunes
+
+    with user_errors():
+        path = _target(file, robot)
+        if not path.exists():
+            raise FrfidError(f"{path}: file not found (make it with frfid measure, then"
+                             " frfid fit)")
+        spec = DesignSpec(bandwidth, phase_margin, integrator_ratio, lowpass_ratio,
+                          max_lead_ratio)
+        plants = read_joint_plants(path, None if joint is None else [joint], min_coherence)
+        clash = existing_tunes(path, [p.name for p in plants])
+        if clash and not force and not dry_run:
+            raise FrfidError(
+                f"{path}: /tune/{clash[0]}: exists from an earlier tune; use --force to"
+                " replace it"
+            )
+        results = []
+        with progress_bar("tuning", enabled=not json_out) as update:
+            for i, plant in enumerate(plants):
+                results.append(tune_joint(plant, spec, on.value, rate, best_effort))
+                update((i + 1) / len(plants))
+        pngs = [plot_tune(r, plot / f"tune_{r.plant.name}.png") for r in results] if plot else []
+        problems = [p for r in results for p in r.problems]
+        replaced: list[str] = []
+        saved = False
+        if not problems and not dry_run:
+            replaced = write_tunes(path, results, force=force)
+            saved = True
+    if json_out:
+        print_json({
+            "file": str(path),
+            "saved": saved,
+            "replaced": replaced,
+            "joints": [r.summary() for r in results],
+            "problems": problems,
+            "plots": [str(p) for p in pngs],
+        })
+    else:
+        for r in results:
+            _print_table(r)
+        for r in results:
+            for w in r.warnings:
+                err_console.print(f"frfid: warning: {w}", markup=False, soft_wrap=True)
+        for p in pngs:
+            console.print(f"wrote {p}", markup=False)
+    if problems:
+        fail("not saved: " + "; ".join(problems))
+    if not json_out:
+        if saved:
+            note = f" (replaced {', '.join('/tune/' + n for n in replaced)})" if replaced else ""
+            console.print(f"wrote {path}:/tune{note}", markup=False)
+        else:
+            console.print("dry run: nothing written", markup=False)
+
+
+def _target(file: Path | None, robot: str | None) -> Path:
+    if robot is not None:
+        if file is not None:
+            raise FrfidError(f"--robot {robot} and FILE {file}: give one of them, not both")
+        if robot not in ("master", "slave"):
+            raise FrfidError(f"--robot {robot}: expected master or slave (or give a FILE)")
+        return Path("data") / f"{robot}.h5"
+    return DEFAULT_FILE if file is None else file
+
+
+def _f(v: float | None, fmt: str = ".2f") -> str:
+    return "-" if v is None else format(v, fmt)
+
+
+def _gm(v: float | None) -> str:
+    return "inf" if v is None else f"{v:.2f}"
+
+
+def _crossings(m: Any) -> str:
+    if not m.phase_crossovers_hz:
+        return "-"
+    pairs = list(zip(m.phase_crossovers_hz, m.gain_margins_db, strict=True))
+    text = ", ".join(f"{f:.3g} Hz: {g:.1f}" for f, g in pairs[:6])
+    return text + (f" (+{len(pairs) - 6} more)" if len(pairs) > 6 else "")
+
+
+def _stable(m: Any) -> str:
+    if m.stable is None:
+        return f"undecided ({m.stability_method})"
+    word = "yes" if m.stable else f"NO ({m.unstable_closed_loop_poles} RHP)"
+    return f"{word} ({m.stability_method})"
+
+
+def _print_table(r: Any) -> None:
+    d = r.design
+    p = d.params
+    title = (f"{r.plant.name}: designed on the {d.designed_on}, target {d.spec.bandwidth_hz:g} Hz"
+             f" / {d.spec.phase_margin_deg:g} deg" + ("" if d.feasible else " (INFEASIBLE)"))
+    table = Table(title=title, title_justify="left")
+    table.add_column("figure")
+    columns = [(name, m) for name, m in (("model", r.margins_model), ("FRF", r.margins_frf))
+               if m is not None]
+    for name, _ in columns:
+        table.add_column(name, justify="right")
+    rows = [
+        ("crossover (Hz)", lambda m: ", ".join(f"{c:.3f}" for c in m.crossovers_hz) or "-"),
+        ("phase margin (deg)", lambda m: _f(m.phase_margin_deg)),
+        ("gain margin upper (dB)", lambda m: _gm(m.gain_margin_upper_db)),
+        ("gain margin lower (dB)", lambda m: _f(m.gain_margin_lower_db)),
+        ("phase crossovers (Hz: GM dB)", _crossings),
+        ("modulus margin, peak |S| (dB)",
+         lambda m: f"{m.modulus_margin_db:.2f} at {m.peak_sensitivity_hz:.3g} Hz"),
+        ("peak |T| (dB)", lambda m: f"{m.peak_complementary_db:.2f}"),
+        ("closed-loop -3 dB bandwidth (Hz)", lambda m: _f(m.closed_loop_bandwidth_hz)),
+        ("closed-loop stable", _stable),
+    ]
+    for label, fn in rows:
+        table.add_row(label, *[fn(m) for _, m in columns])
+    sampled = _f(r.phase_margin_sampled_deg)
+    stable_s = {None: "", True: ", stable", False: ", UNSTABLE"}[r.sampled_stable]
+    table.add_row(f"sampled at {r.rate_hz:g} Hz: PM (deg)", f"{sampled}{stable_s}",
+                  *([""] * (len(columns) - 1)))
+    console.print(table)
+    console.print(
+        f"  C(s): k = {p.k:.4g} N m/rad, wz = {p.wz:.4g}, wp = {p.wp:.4g}, wi = {p.wi:.4g},"
+        f" wlp = {p.wlp:.4g} rad/s (lead ratio {p.lead_ratio:.3g}, lead phase"
+        f" {d.lead_phase_deg:.1f} deg)",
+        markup=False, highlight=False,
+    )
+    if not d.feasible:
+        console.print(f"  {d.message}", markup=False, highlight=False)

@@ -1,0 +1,471 @@
+"""The simulated rig: closed-loop noise-injection experiments on a robot's "true" joints.
+
+Experiment k excites joint ``excited[k]``: an excitation d (N m) is added to that joint's
+controller output while every joint runs in closed loop about the set point 0 with its
+measurement controller. Per sample n (period T = 1/fs), in this order:
+
+1. measured angle ``y_m[n] = q round(y[n] / q) + e[n]``: the plant angle quantised by the
+   encoder (step q = 2 pi / counts) plus white sensor noise e (std ``noise_std_rad``);
+   the controller and the recording both see y_m;
+2. controller (Tustin discretisation of the continuous C_i(s) of the robot file, with
+   direct feed-through): ``c[n] = C_i(z) (0 - y_m)``;
+3. plant input ``u[n] = clip(c[n] + d[n] (excited joint only), +-saturation_nm)``; u is
+   recorded as the saturated value the plant receives. Sign convention: ``u = d - C y``;
+4. joint torques ``w = M u - coulomb_nm tanh(v / friction_velocity_rad_s)``, M the input
+   coupling of the robot file, v the joint velocity at the sample (``C A x``; exact since
+   every joint model has relative degree >= 2);
+5. plant state update with w held over the sample (zero-order hold): the linear part
+   ``robot.joints[i].linear_tf()`` discretised exactly (``scipy.signal.cont2discrete``,
+   ``"zoh"``), one block per joint.
+
+With the imperfections switched off (``imperfections=False``: no friction, no saturation,
+no quantisation, no sensor noise) the loop is linear and the sampled plant from u[n] to
+y[n] is exactly :func:`sampled_true_frf` (the ZOH equivalent of ``robot.true_frf``; it
+differs from the continuous FRF by the hold's half-sample delay, about 9 degrees at
+200 Hz at 4 kHz).
+
+The sample loop is a plain-Python function over numpy arrays, compiled with
+``numba.njit(cache=True)``; ``use_numba=False`` or the environment variable
+``FRFID_NO_NUMBA=1`` runs the same function in the interpreter (same numbers, 100-200x
+slower). Written by hand because no library simulates a sampled nonlinear MIMO loop
+at this speed (``scipy.signal.dlsim`` and ``control.forced_response`` are linear only).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy import signal
+
+from frfid.errors import FrfidError
+from frfid.measure.estimate import MultisineInfo
+from frfid.measure.excitation import ExcitationSpec, make_excitation, period_samples
+from frfid.robots import Robot
+
+__all__ = [
+    "Experiments",
+    "controller_frf",
+    "discrete_controllers",
+    "numba_enabled",
+    "sampled_true_frf",
+    "simulate_rig",
+]
+
+
+@dataclass
+class Experiments:
+    """The recorded signals of one experiment per excited joint.
+
+    Attributes
+    ----------
+    fs_hz : float
+        Sample rate, Hz.
+    t : ndarray, shape (N,)
+        Time of each sample, s (``arange(N) / fs``).
+    d : ndarray, shape (n_exp, N)
+        Injected excitation, N m.
+    u : ndarray, shape (n_exp, N, n)
+        Plant input of every joint (after saturation), N m.
+    y : ndarray, shape (n_exp, N, n)
+        Measured angle of every joint (quantised, with sensor noise), rad.
+    excited : tuple of int
+        0-based joint excited in each experiment.
+    excitation : ExcitationSpec
+        The excitation settings.
+    rms_nm : tuple of float
+        RMS of d actually used in each experiment, N m.
+    lines_hz : ndarray, shape (L,), or None
+        Multisine: excited lines in Hz (the same in every experiment); noise: None.
+    period_samples : int or None
+        Multisine: period in samples; N is a whole number of periods.
+    bins : ndarray of int, shape (L,), or None
+        Multisine: excited DFT bins of one period.
+    controllers : list of (ndarray, ndarray)
+        The discrete measurement controllers that ran, ``(num, den)`` in descending powers
+        of z (Tustin at fs), one per joint.
+    seed : int or None
+    imperfections : bool
+        Whether friction, saturation, quantisation and sensor noise were simulated.
+    """
+
+    fs_hz: float
+    t: np.ndarray
+    d: np.ndarray
+    u: np.ndarray
+    y: np.ndarray
+    excited: tuple[int, ...]
+    excitation: ExcitationSpec
+    rms_nm: tuple[float, ...] = ()
+    lines_hz: np.ndarray | None = None
+    period_samples: int | None = None
+    bins: np.ndarray | None = None
+    controllers: list[tuple[np.ndarray, np.ndarray]] = field(default_factory=list)
+    seed: int | None = None
+    imperfections: bool = True
+
+    @property
+    def n_experiments(self) -> int:
+        """Number of experiments n_exp."""
+        return self.d.shape[0]
+
+    @property
+    def n_samples(self) -> int:
+        """Samples per experiment N."""
+        return self.d.shape[1]
+
+    @property
+    def duration_s(self) -> float:
+        """Record length N / fs, s."""
+        return self.n_samples / self.fs_hz
+
+    def multisine_info(self) -> MultisineInfo | None:
+        """The estimator's multisine description, or None for noise excitation."""
+        if self.period_samples is None or self.bins is None:
+            return None
+        return MultisineInfo(self.period_samples, self.bins, self.excitation.transient_periods)
+
+
+def numba_enabled(use_numba: bool = True) -> bool:
+    """Whether the compiled kernel is used (False if asked or ``FRFID_NO_NUMBA=1``)."""
+    return use_numba and os.environ.get("FRFID_NO_NUMBA", "") not in ("1", "true", "yes")
+
+
+def discrete_controllers(robot: Robot, fs_hz: float) -> list[tuple[np.ndarray, np.ndarray]]:
+    """The measurement controllers as they run on the rig: Tustin at ``fs_hz``.
+
+    Returns
+    -------
+    list of (num, den)
+        Per joint, coefficients in descending powers of z, ``den[0] == 1``; the controller
+        maps the angle error (rad) to torque (N m).
+
+    Examples
+    --------
+    >>> from frfid.robots import load_robot
+    >>> num, den = discrete_controllers(load_robot("slave"), 4000.0)[0]
+    >>> num.shape, den.shape
+    ((2,), (2,))
+    """
+    _check_fs(fs_hz)
+    out = []
+    for joint in robot.joints:
+        numd, dend, _ = signal.cont2discrete(
+            (list(joint.controller_num), list(joint.controller_den)), 1.0 / fs_hz, "bilinear"
+        )
+        numd, dend = np.atleast_1d(np.squeeze(numd)), np.atleast_1d(np.squeeze(dend))
+        out.append((numd / dend[0], dend / dend[0]))
+    return out
+
+
+def controller_frf(
+    robot: Robot, fs_hz: float | None = None
+) -> Callable[[np.ndarray], np.ndarray]:
+    """A ``freq_hz -> C (n, F)`` function for :func:`~frfid.measure.estimate.estimate_frf`.
+
+    Parameters
+    ----------
+    robot : Robot
+    fs_hz : float, optional
+        Given: the discrete (Tustin) controllers that ran, evaluated at
+        ``z = exp(j 2 pi f / fs)`` -- use this for route 1 on rig data. None: the
+        continuous C_i(j 2 pi f).
+
+    Examples
+    --------
+    >>> from frfid.robots import load_robot
+    >>> c = controller_frf(load_robot("slave"), 4000.0)
+    >>> c(np.array([1.0, 10.0])).shape
+    (3, 2)
+    """
+    if fs_hz is None:
+        return robot.controller_frf
+    ctrls = discrete_controllers(robot, fs_hz)
+
+    def frf(freq_hz: np.ndarray) -> np.ndarray:
+        z = np.exp(2j * np.pi * np.asarray(freq_hz, dtype=float) / fs_hz)
+        return np.array([np.polyval(n, z) / np.polyval(d, z) for n, d in ctrls])
+
+    return frf
+
+
+def sampled_true_frf(robot: Robot, freq_hz: np.ndarray, fs_hz: float) -> np.ndarray:
+    """The exact FRF of the sampled linear rig, u[n] -> y[n] (ZOH equivalent plant).
+
+    Parameters
+    ----------
+    robot : Robot
+    freq_hz : array_like, shape (F,)
+        Frequencies in Hz (below fs/2).
+    fs_hz : float
+        Sample rate, Hz.
+
+    Returns
+    -------
+    ndarray, shape (n, n, F), complex
+        ``diag(H_i,zoh(exp(j 2 pi f / fs))) @ M``, rad per N m.
+
+    Examples
+    --------
+    >>> from frfid.robots import load_robot
+    >>> robot = load_robot("slave")
+    >>> Hd = sampled_true_frf(robot, [1.0], 4000.0)
+    >>> bool(abs(Hd[0, 0, 0] / robot.true_frf([1.0])[0, 0, 0] - 1) < 1e-3)
+    True
+    """
+    _check_fs(fs_hz)
+    f = np.atleast_1d(np.asarray(freq_hz, dtype=float))
+    z = np.exp(2j * np.pi * f / fs_hz)
+    diag = []
+    for joint in robot.joints:
+        tf = joint.linear_tf()
+        num = np.asarray(tf.num[0][0], float)
+        den = np.asarray(tf.den[0][0], float)
+        numd, dend, _ = signal.cont2discrete((num, den), 1.0 / fs_hz, "zoh")
+        diag.append(np.polyval(np.squeeze(numd), z) / np.polyval(np.squeeze(dend), z))
+    return np.array(diag)[:, None, :] * robot.coupling[:, :, None]
+
+
+def simulate_rig(
+    robot: Robot,
+    spec: ExcitationSpec,
+    fs_hz: float = 4000.0,
+    duration_s: float = 100.0,
+    seed: int | None = 0,
+    progress: Callable[[float], None] | None = None,
+    use_numba: bool = True,
+    *,
+    excited: Sequence[int] | None = None,
+    imperfections: bool = True,
+) -> Experiments:
+    """Run the closed-loop experiments on the simulated rig (one per excited joint).
+
+    Parameters
+    ----------
+    robot : Robot
+        Joint dynamics, coupling, imperfections and measurement controllers.
+    spec : ExcitationSpec
+        Excitation; ``spec.rms_nm = None`` uses each excited joint's ``excitation_rms_nm``.
+    fs_hz : float
+        Sample (and control) rate, Hz.
+    duration_s : float
+        Record length per experiment, s. For a multisine it is rounded down to a whole
+        number of periods, which must be at least ``transient_periods + 2``.
+    seed : int or None
+        Seed of :func:`numpy.random.default_rng`; experiment k draws its excitation, then
+        its sensor noise, from the k-th ``SeedSequence(seed).spawn`` child.
+    progress : callable, optional
+        ``progress(fraction)`` after each experiment, fraction in (0, 1].
+    use_numba : bool
+        Use the compiled kernel (also disabled by ``FRFID_NO_NUMBA=1``).
+    excited : sequence of int, optional
+        0-based joints to excite, one experiment each; default all joints in order.
+    imperfections : bool
+        Simulate friction, saturation, encoder quantisation and sensor noise (default).
+        False gives the linear loop (for checking the estimator against exact values).
+
+    Returns
+    -------
+    Experiments
+
+    Examples
+    --------
+    >>> from frfid.robots import load_robot
+    >>> from frfid.measure.excitation import ExcitationSpec
+    >>> exp = simulate_rig(load_robot("slave"), ExcitationSpec(), fs_hz=1000.0, duration_s=2.0)
+    >>> exp.u.shape
+    (3, 2000, 3)
+    """
+    _check_fs(fs_hz)
+    n = robot.n_joints
+    exc = tuple(range(n)) if excited is None else tuple(int(k) for k in excited)
+    if not exc or any(k < 0 or k >= n for k in exc):
+        raise FrfidError(f"excited: expected joints in 0..{n - 1}, got {list(exc)}")
+    if not (np.isfinite(duration_s) and duration_s > 0):
+        raise FrfidError(f"duration: expected a positive number of seconds, got {duration_s}")
+    n_samples = int(round(duration_s * fs_hz))
+    per = None
+    if spec.kind == "multisine":
+        per = period_samples(spec, fs_hz)
+        n_per = n_samples // per
+        if n_per < spec.transient_periods + 2:
+            raise FrfidError(
+                f"duration: {duration_s} s holds {n_per} multisine periods of {per / fs_hz:g} s;"
+                f" expected at least transient_periods + 2 = {spec.transient_periods + 2}"
+            )
+        n_samples = n_per * per
+    if n_samples < 16:
+        raise FrfidError(f"duration: {duration_s} s at {fs_hz} Hz is fewer than 16 samples")
+
+    model = _build_model(robot, fs_hz, imperfections)
+    kernel = _kernel(numba_enabled(use_numba))
+    children = np.random.SeedSequence(seed).spawn(len(exc))
+    d = np.empty((len(exc), n_samples))
+    u = np.empty((len(exc), n_samples, n))
+    y = np.empty((len(exc), n_samples, n))
+    rms_used = []
+    lines = bins = None
+    noise_std = np.array([j.noise_std_rad for j in robot.joints]) if imperfections else None
+    for k, joint in enumerate(exc):
+        rng = np.random.default_rng(children[k])
+        rms = spec.rms_nm if spec.rms_nm is not None else robot.joints[joint].excitation_rms_nm
+        ex = make_excitation(spec, n_samples, fs_hz, rms, rng)
+        d[k] = ex.signal
+        lines, bins = ex.lines_hz, ex.bins
+        rms_used.append(float(rms))
+        if noise_std is not None:
+            noise = rng.standard_normal((n_samples, n)) * noise_std
+        else:
+            noise = np.zeros((n_samples, n))
+        kernel(*model, d[k], joint, noise, u[k], y[k])
+        if progress is not None:
+            progress((k + 1) / len(exc))
+    return Experiments(
+        fs_hz=float(fs_hz),
+        t=np.arange(n_samples) / fs_hz,
+        d=d,
+        u=u,
+        y=y,
+        excited=exc,
+        excitation=spec,
+        rms_nm=tuple(rms_used),
+        lines_hz=lines,
+        period_samples=per,
+        bins=bins,
+        controllers=discrete_controllers(robot, fs_hz),
+        seed=seed,
+        imperfections=imperfections,
+    )
+
+
+# --------------------------------------------------------------------------- internals
+
+
+def _check_fs(fs_hz: float) -> None:
+    if not (np.isfinite(fs_hz) and fs_hz > 0):
+        raise FrfidError(f"fs: expected a positive sample rate in Hz, got {fs_hz}")
+
+
+def _build_model(robot: Robot, fs_hz: float, imperfections: bool) -> tuple:
+    """Arrays for the kernel: per-joint plant and controller blocks, padded to equal size."""
+    n = robot.n_joints
+    dt = 1.0 / fs_hz
+    plants = []
+    for joint in robot.joints:
+        tf = joint.linear_tf()
+        A, B, C, D = signal.tf2ss(np.asarray(tf.num[0][0], float), np.asarray(tf.den[0][0], float))
+        if np.any(D != 0) or abs(float((C @ B)[0, 0])) > 1e-12 * max(1.0, float(np.abs(C).sum())):
+            raise FrfidError(f"{robot.source}: joint {joint.name}: expected relative degree >= 2")
+        Ad, Bd, _, _, _ = signal.cont2discrete((A, B, C, D), dt, "zoh")
+        plants.append((Ad, Bd[:, 0], C[0], (C @ A)[0]))
+    m = max(p[0].shape[0] for p in plants)
+    pa, pb = np.zeros((n, m, m)), np.zeros((n, m))
+    pcy, pcv = np.zeros((n, m)), np.zeros((n, m))
+    nx = np.zeros(n, np.int64)
+    for i, (Ad, Bd, Cy, Cv) in enumerate(plants):
+        k = Ad.shape[0]
+        nx[i] = k
+        pa[i, :k, :k], pb[i, :k], pcy[i, :k], pcv[i, :k] = Ad, Bd, Cy, Cv
+    ctrls = []
+    for numd, dend in discrete_controllers(robot, fs_hz):
+        Ak, Bk, Ck, Dk = signal.tf2ss(numd, dend)
+        ctrls.append((np.atleast_2d(Ak), np.ravel(Bk), np.ravel(Ck), float(np.ravel(Dk)[0])))
+    r = max(1, max(c[0].shape[0] for c in ctrls))
+    ka, kb, kc = np.zeros((n, r, r)), np.zeros((n, r)), np.zeros((n, r))
+    kd, nz = np.zeros(n), np.zeros(n, np.int64)
+    for i, (Ak, Bk, Ck, Dk) in enumerate(ctrls):
+        k = Ak.shape[0] if Ak.size else 0
+        nz[i] = k
+        ka[i, :k, :k], kb[i, :k], kc[i, :k], kd[i] = Ak, Bk, Ck, Dk
+    joints = robot.joints
+    if imperfections:
+        coulomb = np.array([j.coulomb_nm for j in joints])
+        sat = np.array([j.saturation_nm for j in joints])
+        quant = np.array([j.quantisation_rad for j in joints])
+    else:
+        coulomb, sat, quant = np.zeros(n), np.full(n, np.inf), np.zeros(n)
+    v0 = float(robot.friction_velocity_rad_s)
+    M = np.ascontiguousarray(robot.coupling, dtype=float)
+    return (pa, pb, pcy, pcv, nx, M, ka, kb, kc, kd, nz, coulomb, v0, sat, quant)
+
+
+def _closed_loop(
+    pa, pb, pcy, pcv, nx, M, ka, kb, kc, kd, nz, coulomb, v0, sat, quant, d, excited, noise,
+    u_out, y_out,
+):  # pragma: no cover - exercised through both paths in tests
+    """One experiment of the sampled loop (see the module docstring); fills u_out, y_out.
+
+    Shapes: pa (n, m, m), pb/pcy/pcv (n, m), nx (n,), M (n, n), ka (n, r, r), kb/kc (n, r),
+    kd/nz (n,), coulomb/sat/quant (n,), d (N,), noise (N, n), u_out/y_out (N, n).
+    """
+    n = pa.shape[0]
+    m = pa.shape[1]
+    r = ka.shape[1]
+    x = np.zeros((n, m))
+    xn = np.zeros(m)
+    z = np.zeros((n, r))
+    zn = np.zeros(r)
+    ym = np.zeros(n)
+    vel = np.zeros(n)
+    u = np.zeros(n)
+    for k in range(d.shape[0]):
+        for i in range(n):
+            yi = 0.0
+            vi = 0.0
+            for a in range(nx[i]):
+                yi += pcy[i, a] * x[i, a]
+                vi += pcv[i, a] * x[i, a]
+            if quant[i] > 0.0:
+                yi = quant[i] * math.floor(yi / quant[i] + 0.5)
+            ym[i] = yi + noise[k, i]
+            vel[i] = vi
+        for i in range(n):
+            e = -ym[i]
+            c = kd[i] * e
+            for a in range(nz[i]):
+                c += kc[i, a] * z[i, a]
+            for a in range(nz[i]):
+                acc = kb[i, a] * e
+                for b in range(nz[i]):
+                    acc += ka[i, a, b] * z[i, b]
+                zn[a] = acc
+            for a in range(nz[i]):
+                z[i, a] = zn[a]
+            if i == excited:
+                c += d[k]
+            if c > sat[i]:
+                c = sat[i]
+            elif c < -sat[i]:
+                c = -sat[i]
+            u[i] = c
+            u_out[k, i] = c
+            y_out[k, i] = ym[i]
+        for i in range(n):
+            w = 0.0
+            for j in range(n):
+                w += M[i, j] * u[j]
+            if coulomb[i] > 0.0:
+                w -= coulomb[i] * math.tanh(vel[i] / v0)
+            for a in range(nx[i]):
+                acc = pb[i, a] * w
+                for b in range(nx[i]):
+                    acc += pa[i, a, b] * x[i, b]
+                xn[a] = acc
+            for a in range(nx[i]):
+                x[i, a] = xn[a]
+
+
+_JITTED: list[Callable] = []
+
+
+def _kernel(use_numba: bool) -> Callable:
+    if not use_numba:
+        return _closed_loop
+    if not _JITTED:
+        import numba
+
+        _JITTED.append(numba.njit(cache=True)(_closed_loop))
+    return _JITTED[0]

@@ -1,0 +1,618 @@
+"""The measurement file: write and read ``/robot``, ``/experiment``, ``/controller``, ``/frf``.
+
+The layout is frfid HDF5 format version 1, documented in ``docs/FORMAT.md``:
+
+- root attrs ``format``, ``format_version``, ``robot``, ``created``, ``frfid_version``;
+- ``/robot``: the robot description text (TOML) the rig ran (absent for imported records);
+- ``/experiment`` (attrs ``fs`` Hz, ``duration`` s, ``excitation`` JSON) with
+  ``/experiment/joint<k>/{t, d, u, y}``, k = 1..n the excited joint (1-based);
+- ``/controller/joint<k>/{num, den, num_d, den_d}``: the measurement controller
+  (continuous, descending powers of s) and the discrete form it ran as (attr ``fs``);
+- ``/frf/{freq, H, H_sens, S, PS, coherence, H_std}`` with the spectral settings as attrs.
+
+Every write goes through :func:`frfid.fileformat.write_new_file`, so it is atomic and an
+existing file is never replaced without ``force``. The numeric core
+(:mod:`frfid.measure.rig`, :mod:`frfid.measure.estimate`) knows nothing about files.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Protocol
+
+import h5py
+import numpy as np
+
+from frfid.errors import FrfidError
+from frfid.fileformat import (
+    open_for_reading,
+    read_json_attr,
+    write_json_attr,
+    write_new_file,
+    write_root_attrs,
+)
+from frfid.frf import FRF
+
+__all__ = [
+    "ControllerRecord",
+    "RecordLike",
+    "StoredExperiments",
+    "describe_file",
+    "read_controllers",
+    "read_experiments",
+    "read_frf_settings",
+    "write_measurement",
+]
+
+IMPORTED_ROBOT = "imported"
+
+# Units of the rig's signals; an imported record carries the units of its source file.
+_RIG_UNITS = {"t": "s", "d": "N m", "u": "N m", "y": "rad"}
+_FRF_UNITS = {
+    "freq": "Hz",
+    "H": "rad/(N m)",
+    "H_sens": "rad/(N m)",
+    "S": "1",
+    "PS": "rad/(N m)",
+    "coherence": "1",
+    "H_std": "rad/(N m)",
+}
+
+
+class RecordLike(Protocol):
+    """What :func:`write_measurement` needs from a record (the rig's ``Experiments``).
+
+    Attributes
+    ----------
+    fs_hz : float
+        Sample rate, Hz.
+    t : ndarray, shape (N,)
+        Sample times, s.
+    d : ndarray, shape (n_exp, N)
+        Excitation of each experiment (injected noise or reference).
+    u : ndarray, shape (n_exp, N, n)
+        Plant inputs of all joints, per experiment.
+    y : ndarray, shape (n_exp, N, n)
+        Plant outputs (joint angles) of all joints, per experiment.
+    excited : sequence of int
+        The joint excited in each experiment, 0-based.
+    """
+
+    fs_hz: float
+    t: np.ndarray
+    d: np.ndarray
+    u: np.ndarray
+    y: np.ndarray
+    excited: Any
+
+
+@dataclass
+class StoredExperiments:
+    """The raw experiments read back from a measurement file (shapes as :class:`RecordLike`).
+
+    Attributes
+    ----------
+    fs_hz : float
+        Sample rate, Hz.
+    t : ndarray, shape (N,)
+        Sample times, s.
+    d : ndarray, shape (n_exp, N)
+    u, y : ndarray, shape (n_exp, N, n)
+    excited : tuple of int
+        The joint excited in each experiment, 0-based (joint<k> in the file is k - 1 here).
+    excitation : dict
+        The excitation description stored in ``/experiment`` attr ``excitation``.
+    units : dict
+        Units of ``t``, ``d``, ``u``, ``y`` as stored in the file.
+    """
+
+    fs_hz: float
+    t: np.ndarray
+    d: np.ndarray
+    u: np.ndarray
+    y: np.ndarray
+    excited: tuple[int, ...]
+    excitation: dict = field(default_factory=dict)
+    units: dict = field(default_factory=dict)
+
+    @property
+    def duration_s(self) -> float:
+        """Record length per experiment, s (N / fs)."""
+        return self.t.size / self.fs_hz
+
+
+@dataclass
+class ControllerRecord:
+    """One joint's measurement controller as stored in ``/controller/joint<k>``.
+
+    Attributes
+    ----------
+    num, den : ndarray
+        Continuous-time C(s), descending powers of s (s in rad/s), N m/rad.
+    num_d, den_d : ndarray or None
+        The discrete form it ran as, descending powers of z, at ``fs_hz``.
+    fs_hz : float or None
+        Sample rate of the discrete form, Hz.
+    """
+
+    num: np.ndarray
+    den: np.ndarray
+    num_d: np.ndarray | None = None
+    den_d: np.ndarray | None = None
+    fs_hz: float | None = None
+
+
+def write_measurement(
+    path: str | Path,
+    record: RecordLike,
+    frf: FRF,
+    *,
+    robot_name: str,
+    excitation: Any,
+    settings: dict[str, Any],
+    robot_text: str | None = None,
+    controllers: list[ControllerRecord] | None = None,
+    units: dict[str, str] | None = None,
+    frf_units: dict[str, str] | None = None,
+    experiment_attrs: dict[str, Any] | None = None,
+    force: bool = False,
+) -> Path:
+    """Write a measurement file (format version 1) atomically.
+
+    Parameters
+    ----------
+    path : str or Path
+        Target ``.h5`` file; its folder is created if needed.
+    record : RecordLike
+        The raw experiments (the rig's ``Experiments`` or an imported record).
+    frf : FRF
+        The estimated FRFs; optional members that are ``None`` are not written.
+    robot_name : str
+        Root attr ``robot``: the robot's name, or ``"imported"`` for a recorded rig.
+    excitation : dict, str or object with ``to_json()``
+        The excitation description, stored as JSON in ``/experiment`` attr ``excitation``.
+    settings : dict
+        The spectral settings that produced ``frf`` (window, nperseg, overlap, method, ...),
+        stored as attrs of ``/frf`` (scalars one by one, everything as JSON ``settings``).
+    robot_text : str, optional
+        The robot description text, written to ``/robot``.
+    controllers : list of ControllerRecord, optional
+        One per joint (``joint1`` .. ``jointn``); omitted for imported records.
+    units : dict, optional
+        Units of ``t``, ``d``, ``u``, ``y`` (default: s, N m, N m, rad).
+    frf_units : dict, optional
+        Units of the ``/frf`` datasets by name (default: the rig's, ``H`` in rad/(N m),
+        ``S`` and ``coherence`` 1).
+    experiment_attrs : dict, optional
+        Further attrs of ``/experiment`` (e.g. ``seed``); non-scalars are stored as JSON.
+    force : bool
+        Replace an existing file.
+
+    Returns
+    -------
+    Path
+        The file written.
+
+    Raises
+    ------
+    FrfidError
+        The file exists and ``force`` is false, or the record's shapes are inconsistent.
+
+    Examples
+    --------
+    >>> import numpy as np, tempfile, pathlib
+    >>> from types import SimpleNamespace
+    >>> from frfid.frf import FRF
+    >>> N = 8
+    >>> rec = SimpleNamespace(fs_hz=4.0, t=np.arange(N) / 4.0, d=np.ones((1, N)),
+    ...                       u=np.ones((1, N, 1)), y=np.ones((1, N, 1)), excited=(0,))
+    >>> frf = FRF(np.array([1.0]), np.ones((1, 1, 1), complex))
+    >>> out = pathlib.Path(tempfile.mkdtemp()) / "m.h5"
+    >>> write_measurement(out, rec, frf, robot_name="imported", excitation={},
+    ...                   settings={"window": "hann"}).name
+    'm.h5'
+    """
+    t, d, u, y, excited = _checked_arrays(record)
+    excitation_json = _excitation_json(excitation)
+    units = {**_RIG_UNITS, **(units or {})}
+
+    def fill(f: h5py.File) -> None:
+        write_root_attrs(f, robot_name)
+        if robot_text is not None:
+            f.create_dataset("robot", data=robot_text, dtype=h5py.string_dtype())
+        _write_experiment(f, float(record.fs_hz), t, d, u, y, excited, excitation_json, units)
+        for key, value in (experiment_attrs or {}).items():
+            if isinstance(value, str | int | float | bool | np.generic):
+                f["experiment"].attrs[key] = value
+            else:
+                write_json_attr(f["experiment"], key, value)
+        if controllers:
+            _write_controllers(f, controllers)
+        _write_frf(f, frf, settings, frf_units)
+
+    try:
+        return write_new_file(path, fill, force=force)
+    except OSError as exc:  # unwritable folder, disk full, a file where a folder should be
+        raise FrfidError(f"{path}: cannot write ({exc.strerror or exc})") from None
+
+
+def _checked_arrays(
+    record: RecordLike,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, tuple[int, ...]]:
+    t = np.asarray(record.t, dtype=float)
+    d = np.asarray(record.d, dtype=float)
+    u = np.asarray(record.u, dtype=float)
+    y = np.asarray(record.y, dtype=float)
+    excited = tuple(int(k) for k in np.atleast_1d(record.excited))
+    n_exp, N = d.shape
+    if t.shape != (N,) or u.shape[:2] != (n_exp, N) or y.shape[:2] != (n_exp, N):
+        raise FrfidError(
+            f"record: expected t (N,), d (n_exp, N), u and y (n_exp, N, n), got t {t.shape},"
+            f" d {d.shape}, u {u.shape}, y {y.shape}"
+        )
+    if len(excited) != n_exp or len(set(excited)) != n_exp or min(excited) < 0:
+        raise FrfidError(f"record: excited: expected {n_exp} distinct joint indices, got {excited}")
+    return t, d, u, y, excited
+
+
+def _excitation_json(excitation: Any) -> str:
+    if hasattr(excitation, "to_json"):
+        excitation = excitation.to_json()
+    if isinstance(excitation, str):
+        json.loads(excitation)  # must be valid JSON
+        return excitation
+    return json.dumps(excitation, default=_json_default)
+
+
+def _json_default(value: Any) -> Any:
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, tuple):
+        return list(value)
+    raise TypeError(f"not JSON serialisable: {type(value).__name__}")
+
+
+def _write_experiment(
+    f: h5py.File,
+    fs_hz: float,
+    t: np.ndarray,
+    d: np.ndarray,
+    u: np.ndarray,
+    y: np.ndarray,
+    excited: tuple[int, ...],
+    excitation_json: str,
+    units: dict[str, str],
+) -> None:
+    g = f.create_group("experiment")
+    g.attrs["fs"] = fs_hz
+    g.attrs["duration"] = t.size / fs_hz
+    g.attrs["excitation"] = excitation_json
+    for e, k in enumerate(excited):
+        j = g.create_group(f"joint{k + 1}")
+        # t is the same in every experiment and compresses to almost nothing; the noisy
+        # signals do not (gzip saves ~20 % at 5x the write time), so they stay plain.
+        _dataset(j, "t", t, units["t"], compression="gzip", shuffle=True)
+        _dataset(j, "d", d[e], units["d"])
+        _dataset(j, "u", u[e], units["u"])
+        _dataset(j, "y", y[e], units["y"])
+
+
+def _dataset(g: h5py.Group, name: str, data: np.ndarray, unit: str, **kw: Any) -> h5py.Dataset:
+    ds = g.create_dataset(name, data=data, **kw)
+    ds.attrs["units"] = unit
+    return ds
+
+
+def _write_controllers(f: h5py.File, controllers: list[ControllerRecord]) -> None:
+    g = f.create_group("controller")
+    g.attrs["units"] = "N m/rad"
+    for k, c in enumerate(controllers, start=1):
+        j = g.create_group(f"joint{k}")
+        j.create_dataset("num", data=np.asarray(c.num, dtype=float))
+        j.create_dataset("den", data=np.asarray(c.den, dtype=float))
+        if c.num_d is not None and c.den_d is not None:
+            j.create_dataset("num_d", data=np.asarray(c.num_d, dtype=float))
+            j.create_dataset("den_d", data=np.asarray(c.den_d, dtype=float))
+            j.attrs["fs"] = float(c.fs_hz) if c.fs_hz is not None else np.nan
+
+
+def _write_frf(
+    f: h5py.File, frf: FRF, settings: dict[str, Any], units: dict[str, str] | None
+) -> None:
+    units = {**_FRF_UNITS, **(units or {})}
+    g = f.create_group("frf")
+    _dataset(g, "freq", frf.freq_hz, units["freq"])
+    for name in ("H", "H_sens", "S", "PS", "coherence", "H_std"):
+        value = getattr(frf, name)
+        if value is not None:
+            _dataset(g, name, np.asarray(value), units[name])
+    for key, value in settings.items():
+        if isinstance(value, str | int | float | bool | np.generic) and value is not None:
+            g.attrs[key] = value
+    write_json_attr(g, "settings", settings)
+
+
+def read_experiments(path: str | Path) -> StoredExperiments:
+    """Read the raw experiments of a measurement file.
+
+    Parameters
+    ----------
+    path : str or Path
+
+    Returns
+    -------
+    StoredExperiments
+        ``d`` (n_exp, N), ``u`` and ``y`` (n_exp, N, n), experiments in joint order.
+
+    Raises
+    ------
+    FrfidError
+        Not HDF5, no ``/experiment``, or a joint group with missing or mis-shaped data.
+
+    Examples
+    --------
+    >>> exps = read_experiments("data/slave.h5")  # doctest: +SKIP
+    >>> exps.u.shape  # doctest: +SKIP
+    (3, 400000, 3)
+    """
+    path = Path(path)
+    with open_for_reading(path) as f:
+        if "experiment" not in f:
+            raise FrfidError(f"{path}: /experiment: missing (this file holds no raw data)")
+        g = f["experiment"]
+        if "fs" not in g.attrs:
+            raise FrfidError(f"{path}: /experiment: attr fs missing")
+        joints = _joint_groups(g)
+        if not joints:
+            raise FrfidError(f"{path}: /experiment: expected joint<k> groups, found none")
+        t = None
+        ds, us, ys = [], [], []
+        units: dict[str, str] = {}
+        for k in joints:
+            j = g[f"joint{k}"]
+            for key in ("t", "d", "u", "y"):
+                if key not in j:
+                    raise FrfidError(f"{path}: /experiment/joint{k}/{key}: missing")
+                units.setdefault(key, _attr_str(j[key], "units"))
+            t_k = np.asarray(j["t"][()], dtype=float)
+            d_k = np.asarray(j["d"][()], dtype=float)
+            u_k = np.atleast_2d(np.asarray(j["u"][()], dtype=float).T).T
+            y_k = np.atleast_2d(np.asarray(j["y"][()], dtype=float).T).T
+            if t is None:
+                t = t_k
+            N = t.size
+            if t_k.shape != (N,) or d_k.shape != (N,) or u_k.shape[0] != N or y_k.shape[0] != N:
+                raise FrfidError(
+                    f"{path}: /experiment/joint{k}: expected t, d (N,) and u, y (N, n) with"
+                    f" N = {N}, got {t_k.shape}, {d_k.shape}, {u_k.shape}, {y_k.shape}"
+                )
+            ds.append(d_k)
+            us.append(u_k)
+            ys.append(y_k)
+        try:
+            u = np.stack(us)
+            y = np.stack(ys)
+        except ValueError:
+            raise FrfidError(f"{path}: /experiment: joints record different channels") from None
+        return StoredExperiments(
+            fs_hz=float(g.attrs["fs"]),
+            t=t,
+            d=np.stack(ds),
+            u=u,
+            y=y,
+            excited=tuple(k - 1 for k in joints),
+            excitation=read_json_attr(g, "excitation", default={}) or {},
+            units=units,
+        )
+
+
+def read_controllers(path: str | Path) -> list[ControllerRecord] | None:
+    """Read ``/controller`` (one :class:`ControllerRecord` per joint), or None if absent."""
+    path = Path(path)
+    with open_for_reading(path) as f:
+        if "controller" not in f:
+            return None
+        g = f["controller"]
+        out = []
+        for k in _joint_groups(g):
+            j = g[f"joint{k}"]
+            for key in ("num", "den"):
+                if key not in j:
+                    raise FrfidError(f"{path}: /controller/joint{k}/{key}: missing")
+            has_d = "num_d" in j and "den_d" in j
+            out.append(
+                ControllerRecord(
+                    num=np.asarray(j["num"][()], dtype=float),
+                    den=np.asarray(j["den"][()], dtype=float),
+                    num_d=np.asarray(j["num_d"][()], dtype=float) if has_d else None,
+                    den_d=np.asarray(j["den_d"][()], dtype=float) if has_d else None,
+                    fs_hz=float(j.attrs["fs"]) if "fs" in j.attrs else None,
+                )
+            )
+        return out
+
+
+def read_frf_settings(path: str | Path) -> dict[str, Any]:
+    """The spectral settings stored with ``/frf`` (empty dict for an analyser export)."""
+    path = Path(path)
+    with open_for_reading(path) as f:
+        if "frf" not in f:
+            raise FrfidError(f"{path}: /frf: missing (expected an FRF group; run frfid measure)")
+        return read_json_attr(f["frf"], "settings", default={}) or {}
+
+
+def _joint_groups(g: h5py.Group) -> list[int]:
+    ks = []
+    for name in g:
+        if name.startswith("joint") and name[5:].isdigit() and isinstance(g[name], h5py.Group):
+            ks.append(int(name[5:]))
+    return sorted(ks)
+
+
+def _attr_str(obj: h5py.HLObject, name: str, default: str = "") -> str:
+    if name not in obj.attrs:
+        return default
+    raw = obj.attrs[name]
+    return raw.decode() if isinstance(raw, bytes) else str(raw)
+
+
+# --- describe (frfid show) -------------------------------------------------------------
+
+_ROOT_ATTRS = ("format", "format_version", "robot", "created", "frfid_version")
+
+
+def describe_file(path: str | Path) -> dict[str, Any]:
+    """Summarise any frfid HDF5 file: what it holds and from which settings.
+
+    Parameters
+    ----------
+    path : str or Path
+
+    Returns
+    -------
+    dict
+        ``file``, the root attrs (``format``, ``format_version``, ``robot``, ``created``,
+        ``frfid_version``, where present), ``groups`` (top-level names) and ``contents``,
+        one entry per group: ``experiment`` (fs_hz, duration_s, samples, joints, channels,
+        excitation),
+        ``controller`` (per joint num/den), ``frf`` (shape, lines, band, datasets,
+        settings), ``robot`` (name, description) and, for every other group (``/fit``,
+        ``/tune``, ...), its attrs (JSON decoded) and members with shapes.
+
+    Raises
+    ------
+    FrfidError
+        Missing file or not HDF5.
+
+    Examples
+    --------
+    >>> describe_file("data/slave.h5")["contents"]["frf"]["shape"]  # doctest: +SKIP
+    [3, 3]
+    """
+    path = Path(path)
+    with open_for_reading(path) as f:
+        out: dict[str, Any] = {"file": str(path)}
+        for key in _ROOT_ATTRS:
+            if key in f.attrs:
+                out[key] = _plain(f.attrs[key])
+        out["groups"] = list(f.keys())
+        contents: dict[str, Any] = {}
+        for name in f:
+            obj = f[name]
+            if name == "experiment" and isinstance(obj, h5py.Group):
+                contents[name] = _describe_experiment(obj)
+            elif name == "controller" and isinstance(obj, h5py.Group):
+                contents[name] = _describe_controller(obj)
+            elif name == "frf" and isinstance(obj, h5py.Group):
+                contents[name] = _describe_frf(obj)
+            elif name == "robot" and isinstance(obj, h5py.Dataset):
+                contents[name] = _describe_robot_text(obj)
+            else:
+                contents[name] = _describe_generic(obj, depth=3)
+        out["contents"] = contents
+        return out
+
+
+def _describe_experiment(g: h5py.Group) -> dict[str, Any]:
+    joints = _joint_groups(g)
+    info: dict[str, Any] = {
+        "fs_hz": _plain(g.attrs.get("fs")),
+        "duration_s": _plain(g.attrs.get("duration")),
+        "joints": joints,
+        "excitation": read_json_attr(g, "excitation", default={}),
+    }
+    for key in g.attrs:
+        if key not in ("fs", "duration", "excitation"):
+            info[key] = _decoded(g.attrs[key])
+    if joints:
+        j = g[f"joint{joints[0]}"]
+        if "t" in j:
+            info["samples"] = int(j["t"].shape[0])
+        if "u" in j:
+            info["channels"] = int(j["u"].shape[1]) if j["u"].ndim == 2 else 1
+    return info
+
+
+def _describe_controller(g: h5py.Group) -> dict[str, Any]:
+    out = {}
+    for k in _joint_groups(g):
+        j = g[f"joint{k}"]
+        entry = {key: j[key][()].tolist() for key in ("num", "den", "num_d", "den_d") if key in j}
+        if "fs" in j.attrs:
+            entry["fs_hz"] = _plain(j.attrs["fs"])
+        out[f"joint{k}"] = entry
+    return out
+
+
+def _describe_frf(g: h5py.Group) -> dict[str, Any]:
+    info: dict[str, Any] = {"datasets": [k for k in g if isinstance(g[k], h5py.Dataset)]}
+    if "freq" in g:
+        freq = g["freq"][()]
+        info["lines"] = int(freq.size)
+        if freq.size:
+            info["freq_min_hz"] = float(np.min(freq))
+            info["freq_max_hz"] = float(np.max(freq))
+    if "H" in g and g["H"].ndim == 3:
+        info["shape"] = [int(g["H"].shape[0]), int(g["H"].shape[1])]
+    info["settings"] = read_json_attr(g, "settings", default=None)
+    if info["settings"] is None:
+        info["settings"] = {k: _plain(v) for k, v in g.attrs.items()}
+    return info
+
+
+def _describe_robot_text(ds: h5py.Dataset) -> dict[str, Any]:
+    raw = ds[()]
+    text = raw.decode() if isinstance(raw, bytes) else str(raw)
+    info: dict[str, Any] = {"chars": len(text)}
+    try:
+        import tomllib
+
+        doc = tomllib.loads(text)
+        info["name"] = doc.get("name")
+        info["description"] = doc.get("description")
+    except Exception:  # the text is stored as given; a non-TOML text is still shown
+        pass
+    return info
+
+
+def _describe_generic(obj: h5py.HLObject, depth: int) -> dict[str, Any]:
+    if isinstance(obj, h5py.Dataset):
+        return {"shape": list(obj.shape), "dtype": str(obj.dtype), **_attrs(obj)}
+    info: dict[str, Any] = _attrs(obj)
+    if depth > 0:
+        members = {name: _describe_generic(obj[name], depth - 1) for name in obj}
+        if members:
+            info["members"] = members
+    else:
+        info["members"] = list(obj.keys())
+    return info
+
+
+def _attrs(obj: h5py.HLObject) -> dict[str, Any]:
+    if not obj.attrs:
+        return {}
+    return {"attrs": {k: _decoded(v) for k, v in obj.attrs.items()}}
+
+
+def _decoded(value: Any) -> Any:
+    value = _plain(value)
+    if isinstance(value, str) and value[:1] in "{[":
+        try:
+            return json.loads(value)
+        except ValueError:
+            return value
+    return value
+
+
+def _plain(value: Any) -> Any:
+    if isinstance(value, bytes):
+        return value.decode()
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, np.generic):
+        return value.item()
+    return value

@@ -1,0 +1,449 @@
+"""``frfid measure`` as library calls: measure or import, estimate, summarise, write the file.
+
+This is the thin layer between the numeric core (:mod:`frfid.measure.rig`,
+:mod:`frfid.measure.estimate`, :mod:`frfid.measure.summary`), the importer and the file
+(:mod:`frfid.measure.store`); the CLI (``frfid_cli.measure``) only parses and prints.
+
+Both entry points check everything a user can get wrong (the robot, the options, the
+record, the target file) before any long work, and write the file last and atomically,
+so a failure never leaves a file behind.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from frfid.errors import FrfidError
+from frfid.frf import FRF
+from frfid.measure import measure_robot
+from frfid.measure.estimate import MultisineInfo, SpectralSettings, estimate_frf
+from frfid.measure.excitation import ExcitationSpec, multisine_lines, period_samples
+from frfid.measure.importer import (
+    check_record_length,
+    detect_multisine_lines,
+    excited_band,
+    import_record,
+)
+from frfid.measure.rig import sampled_true_frf
+from frfid.measure.store import IMPORTED_ROBOT, ControllerRecord, write_measurement
+from frfid.measure.summary import summarize
+from frfid.robots import Robot, load_robot
+
+__all__ = [
+    "MeasureResult",
+    "check_plot_folder",
+    "excitation_spec",
+    "load",
+    "measure_record_to_file",
+    "measure_robot_to_file",
+    "plot",
+    "spectral_settings",
+]
+
+DEFAULT_SPECTRAL = SpectralSettings()
+ROUTE_NOTES = {
+    "H": "PS S^-1 (spectra with the excitation as the common reference)",
+    "H_sens": "C^-1 (S^-1 - I), C the discrete (Tustin) controllers that ran",
+}
+
+
+@dataclass
+class MeasureResult:
+    """What one ``frfid measure`` run produced.
+
+    Attributes
+    ----------
+    path : Path
+        The measurement file written.
+    title : str
+        Robot name, or the imported record's file name.
+    frf : FRF
+        The estimate written to ``/frf``.
+    joints : list of dict
+        :func:`frfid.measure.summary.summarize` rows, one per input joint.
+    excited_band_hz : list of (float, float) or None
+        Per joint, the band the excitation covered, Hz (imported records: found from the
+        excitation's spectrum, see :func:`frfid.measure.importer.excited_band`).
+    settings : dict
+        The spectral settings stored with ``/frf``.
+    reference : ndarray, shape (n, n, F), or None
+        The rig's exact sampled FRF on ``frf.freq_hz`` (for plots); None for imports.
+    labels : list of str
+        Output channel names (the joints' names for the rig).
+    input_labels : list of str
+        Input channel names (empty: the same as ``labels``).
+    """
+
+    path: Path
+    title: str
+    frf: FRF
+    joints: list[dict[str, Any]]
+    excited_band_hz: list[tuple[float, float] | None]
+    settings: dict[str, Any]
+    reference: np.ndarray | None = None
+    labels: list[str] = field(default_factory=list)
+    input_labels: list[str] = field(default_factory=list)
+
+    @property
+    def warnings(self) -> list[str]:
+        """Every joint's warnings (route disagreement, low coherence), in joint order."""
+        return [w for row in self.joints for w in row.get("warnings", [])]
+
+    def summary_json(self) -> dict[str, Any]:
+        """The run as a JSON-serialisable dict (what ``--json`` prints)."""
+        joints = []
+        for row, band in zip(self.joints, self.excited_band_hz, strict=True):
+            joints.append({**row, "excited_band_hz": list(band) if band else None})
+        return {
+            "file": str(self.path),
+            "title": self.title,
+            "shape": list(self.frf.shape),
+            "lines": int(self.frf.freq_hz.size),
+            "freq_range_hz": [float(self.frf.freq_hz[0]), float(self.frf.freq_hz[-1])],
+            "settings": self.settings,
+            "joints": joints,
+            "warnings": self.warnings,
+        }
+
+
+def load(robot: str | Path) -> Robot:
+    """Load ``master``, ``slave`` or a robot ``.toml`` file (:func:`frfid.robots.load_robot`)."""
+    return load_robot(robot)
+
+
+def spectral_settings(
+    window: str = "hann", nperseg: int | None = None, overlap: float = 0.5
+) -> SpectralSettings:
+    """Validated Welch settings (FrfidError names the offending option)."""
+    try:
+        return SpectralSettings(window=window, nperseg=nperseg, overlap=overlap)
+    except FrfidError as exc:
+        raise FrfidError(_as_option(str(exc))) from None
+
+
+def excitation_spec(**kw: Any) -> ExcitationSpec:
+    """Validated excitation settings (see :class:`frfid.measure.excitation.ExcitationSpec`)."""
+    try:
+        return ExcitationSpec(**kw)
+    except FrfidError as exc:
+        raise FrfidError(_as_option(str(exc))) from None
+
+
+_OPTION_NAMES = {
+    "spectral nperseg": "--nperseg",
+    "spectral overlap": "--overlap",
+    "spectral window": "--window",
+    "excitation rms_nm": "--amplitude",
+    "excitation band_hz": "--band",
+    "excitation period_s": "--period",
+    "excitation transient_periods": "--transient-periods",
+}
+
+
+def _as_option(message: str) -> str:
+    """Name the CLI option in a core validation message (``spectral nperseg`` -> ``--nperseg``)."""
+    for field_name, option in _OPTION_NAMES.items():
+        if message.startswith(field_name):
+            return option + message[len(field_name) :]
+    return message
+
+
+def measure_robot_to_file(
+    robot: Robot,
+    spec: ExcitationSpec,
+    *,
+    out: str | Path,
+    fs_hz: float = 4000.0,
+    duration_s: float = 100.0,
+    seed: int | None = 0,
+    spectral: SpectralSettings = DEFAULT_SPECTRAL,
+    force: bool = False,
+    progress: Callable[[float], None] | None = None,
+) -> MeasureResult:
+    """Run the simulated rig, estimate both routes, summarise and write the file.
+
+    Parameters
+    ----------
+    robot : Robot
+    spec : ExcitationSpec
+    out : str or Path
+        Measurement file to create.
+    fs_hz : float
+        Sample rate, Hz.
+    duration_s : float
+        Record length per experiment, s.
+    seed : int or None
+        Random seed (same seed, same file content apart from ``created``).
+    spectral : SpectralSettings
+        Welch settings (noise excitation).
+    force : bool
+        Replace an existing ``out``.
+    progress : callable, optional
+        ``progress(fraction)``, fraction in (0, 1].
+
+    Returns
+    -------
+    MeasureResult
+
+    Examples
+    --------
+    >>> res = measure_robot_to_file(load("slave"), ExcitationSpec(), out="/tmp/s.h5",
+    ...                             duration_s=5.0, force=True)  # doctest: +SKIP
+    >>> res.frf.shape  # doctest: +SKIP
+    (3, 3)
+    """
+    out = _check_target(out, force)
+    _check_rate_and_duration(fs_hz, duration_s)
+    n_samples = int(round(duration_s * fs_hz))
+    method = "multisine" if spec.kind == "multisine" else "welch"
+    if method == "welch":
+        nperseg = spectral.resolved_nperseg(n_samples, fs_hz) if spectral.nperseg is None else (
+            spectral.nperseg
+        )
+        check_record_length(n_samples, nperseg, f"--duration {duration_s:g} s at {fs_hz:g} Hz")
+        band = _noise_band(spec, fs_hz)
+    else:
+        period_samples(spec, fs_hz)  # validates the period against fs before simulating
+        lines = multisine_lines(spec, fs_hz) * fs_hz / period_samples(spec, fs_hz)
+        band = (float(lines[0]), float(lines[-1]))
+    exp, frf = measure_robot(
+        robot, spec, fs_hz=fs_hz, duration_s=duration_s, seed=seed, settings=spectral,
+        progress=progress,
+    )
+    settings = _settings(method, spectral, exp.n_samples, fs_hz, exp.multisine_info())
+    settings["routes"] = ROUTE_NOTES
+    names = [j.name for j in robot.joints]
+    rows = summarize(frf, band_hz=band, names=names)
+    controllers = [
+        ControllerRecord(np.asarray(j.controller_num), np.asarray(j.controller_den), nd, dd, fs_hz)
+        for j, (nd, dd) in zip(robot.joints, exp.controllers, strict=True)
+    ]
+    path = write_measurement(
+        out,
+        exp,
+        frf,
+        robot_name=robot.name,
+        excitation=spec,
+        settings=settings,
+        robot_text=robot.source_text,
+        controllers=controllers,
+        experiment_attrs={
+            "seed": -1 if seed is None else int(seed),
+            "rms_nm": list(exp.rms_nm),
+            "source": "simulated rig (frfid.measure.rig)",
+            "imperfections": bool(exp.imperfections),
+        },
+        force=force,
+    )
+    return MeasureResult(
+        path=path,
+        title=robot.name,
+        frf=frf,
+        joints=rows,
+        excited_band_hz=[band] * len(rows),
+        settings=settings,
+        reference=sampled_true_frf(robot, frf.freq_hz, fs_hz),
+        labels=names,
+    )
+
+
+def measure_record_to_file(
+    source: str | Path,
+    *,
+    excitation: str,
+    input: str,
+    output: str,
+    out: str | Path,
+    fs_hz: float | None = None,
+    spectral: SpectralSettings = DEFAULT_SPECTRAL,
+    multisine_period_s: float | None = None,
+    transient_periods: int = 1,
+    force: bool = False,
+) -> MeasureResult:
+    """Import a recorded SISO experiment, estimate H = PS/S, summarise and write the file.
+
+    Parameters
+    ----------
+    source : str or Path
+        CSV, MAT (v5, v7.3) or HDF5 record (see :func:`frfid.measure.importer.import_record`).
+    excitation, input, output : str
+        Signal selectors ``NAME`` or ``NAME[k]``.
+    out : str or Path
+        Measurement file to create.
+    fs_hz : float, optional
+        Sample rate, Hz, when the file has none (must agree with the file's otherwise).
+    spectral : SpectralSettings
+        Welch settings (noise or any non-periodic excitation).
+    multisine_period_s : float, optional
+        The record is periodic with this period, s: estimate on the excited lines
+        (found from the excitation's spectrum), averaging whole periods.
+    transient_periods : int
+        Multisine: leading periods dropped.
+    force : bool
+        Replace an existing ``out``.
+
+    Returns
+    -------
+    MeasureResult
+
+    Examples
+    --------
+    >>> res = measure_record_to_file("F16Data_FullMSine_Level1.mat", excitation="Voltage",
+    ...     input="Force", output="Acceleration[1]", out="f16.h5",
+    ...     multisine_period_s=8192 / 400)  # doctest: +SKIP
+    """
+    source = Path(source)
+    out = _check_target(out, force, source)
+    rec = import_record(source, excitation, input, output, fs_hz)
+    n = rec.n_samples
+    info = None
+    if multisine_period_s is not None:
+        if not (np.isfinite(multisine_period_s) and multisine_period_s > 0):
+            raise FrfidError(f"--period {multisine_period_s}: expected a positive number of s")
+        if transient_periods < 0:
+            raise FrfidError(f"--transient-periods {transient_periods}: expected an integer >= 0")
+        p = int(round(multisine_period_s * rec.fs_hz))
+        bins = detect_multisine_lines(rec.d[0], p, transient_periods)
+        info = MultisineInfo(p, bins, transient_periods)
+        band = (float(bins[0] * rec.fs_hz / p), float(bins[-1] * rec.fs_hz / p))
+    else:
+        check_record_length(n, spectral.nperseg, str(source))
+        band = excited_band(rec.d[0], rec.fs_hz, spectral.resolved_nperseg(n, rec.fs_hz))
+    frf = estimate_frf(
+        rec.d, rec.u, rec.y, rec.fs_hz, settings=spectral, multisine=info, label=str(source)
+    )
+    method = "multisine" if info is not None else "welch"
+    settings = _settings(method, spectral, n, rec.fs_hz, info)
+    settings["routes"] = {"H": ROUTE_NOTES["H"]}
+    label = f"{output} / {input}"
+    rows = summarize(frf, band_hz=band, names=[label])
+    excitation_json = dict(rec.excitation)
+    if info is not None:
+        excitation_json["multisine"] = {
+            "period_samples": info.period_samples,
+            "transient_periods": info.transient_periods,
+            "lines": int(info.bins.size),
+            "band_hz": list(band),
+        }
+    path = write_measurement(
+        out,
+        rec,
+        frf,
+        robot_name=IMPORTED_ROBOT,
+        excitation=excitation_json,
+        settings=settings,
+        units={"d": f"{excitation} ({source.name} units)", "u": f"{input} ({source.name} units)",
+               "y": f"{output} ({source.name} units)"},
+        frf_units={
+            "H": f"{output} / {input}",
+            "H_std": f"{output} / {input}",
+            "S": f"{input} / {excitation}",
+            "PS": f"{output} / {excitation}",
+        },
+        experiment_attrs={"source": str(source)},
+        force=force,
+    )
+    return MeasureResult(
+        path=path,
+        title=source.name,
+        frf=frf,
+        joints=rows,
+        excited_band_hz=[band],
+        settings=settings,
+        labels=[output],
+        input_labels=[input],
+    )
+
+
+def plot(result: MeasureResult, folder: str | Path) -> list[Path]:
+    """Write the Bode and coherence PNGs of a run into ``folder`` (``<name>_bode.png``...)."""
+    from frfid.measure.plots import plot_frf
+
+    stem = Path(result.path).stem
+    return plot_frf(
+        result.frf,
+        folder,
+        title=result.title,
+        prefix=f"{stem}_",
+        reference=result.reference,
+        labels=result.labels or None,
+        input_labels=result.input_labels or None,
+        band_hz=_plot_band(result),
+    )
+
+
+def _plot_band(result: MeasureResult) -> tuple[float, float] | None:
+    """The union of the excited bands (None: unknown, plot every line)."""
+    bands = [b for b in result.excited_band_hz if b is not None]
+    if not bands:
+        return None
+    return (min(b[0] for b in bands), max(b[1] for b in bands))
+
+
+def check_plot_folder(folder: str | Path | None) -> None:
+    """Refuse a ``--plot`` folder that cannot be one (an existing file), before any work."""
+    if folder is not None and Path(folder).exists() and not Path(folder).is_dir():
+        raise FrfidError(f"--plot {folder}: is a file; expected a folder for the PNG files")
+
+
+def _check_target(out: str | Path, force: bool, source: Path | None = None) -> Path:
+    out = Path(out)
+    if source is not None and out.exists() and out.resolve() == source.resolve():
+        raise FrfidError(f"--out {out}: is the input file; choose another name")
+    if out.is_dir():
+        raise FrfidError(f"--out {out}: is a folder; expected a file name")
+    if out.exists() and not force:
+        raise FrfidError(f"{out}: exists; use --force to replace it")
+    if out.suffix.lower() not in (".h5", ".hdf5"):
+        raise FrfidError(f"--out {out}: expected an .h5 or .hdf5 file name")
+    parent = out.parent
+    while not parent.exists() and parent != parent.parent:
+        parent = parent.parent
+    if not parent.is_dir():
+        raise FrfidError(f"--out {out}: cannot write ({parent} is not a folder)")
+    return out
+
+
+def _check_rate_and_duration(fs_hz: float, duration_s: float) -> None:
+    if not (np.isfinite(fs_hz) and fs_hz > 0):
+        raise FrfidError(f"--fs {fs_hz}: expected a positive sample rate in Hz")
+    if not (np.isfinite(duration_s) and duration_s > 0):
+        raise FrfidError(f"--duration {duration_s}: expected a positive number of seconds")
+
+
+def _noise_band(spec: ExcitationSpec, fs_hz: float) -> tuple[float, float]:
+    lo, hi = spec.band_hz
+    nyquist = fs_hz / 2
+    if lo >= nyquist:
+        raise FrfidError(f"--band {lo:g} {hi:g}: the band starts above Nyquist ({nyquist:g} Hz)")
+    return (float(lo), float(min(hi, nyquist)))
+
+
+def _settings(
+    method: str, spectral: SpectralSettings, n_samples: int, fs_hz: float,
+    info: MultisineInfo | None,
+) -> dict[str, Any]:
+    if method == "multisine" and info is not None:
+        n_periods = n_samples // info.period_samples - info.transient_periods
+        return {
+            "method": "multisine",
+            "window": "boxcar",
+            "period_samples": int(info.period_samples),
+            "transient_periods": int(info.transient_periods),
+            "periods_averaged": int(n_periods),
+            "lines": int(info.bins.size),
+            "resolution_hz": fs_hz / info.period_samples,
+        }
+    nperseg = spectral.resolved_nperseg(n_samples, fs_hz)
+    return {
+        "method": "welch",
+        **spectral.to_json(),
+        "nperseg": int(nperseg),
+        "nperseg_requested": spectral.nperseg,
+        "resolution_hz": fs_hz / nperseg,
+    }

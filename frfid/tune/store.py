@@ -1,0 +1,291 @@
+"""The ``/tune`` group of an frfid file (format version 1, docs/FORMAT.md section /tune).
+
+Reading: per joint k (1-based), the fitted model ``/fit/joint<k>/{num, den}`` (with its
+``band`` and any ``delay_s``) and the diagonal FRF element ``/frf/H[k-1, k-1]`` on the
+lines whose coherence is at least ``min_coherence`` (default 0.8, as for the fit):
+beyond the excited band an FRF is noise, and margins read there would be fiction.
+
+Writing: ``/tune/joint<k>`` with datasets ``num``, ``den`` (continuous, descending
+powers of s, s in rad/s), ``num_d``, ``den_d`` (Tustin, descending powers of z) and
+attrs ``dt`` (s), ``params`` (JSON: k in N m/rad; wz, wp, wi, wlp in rad/s),
+``bandwidth`` (requested crossover, Hz), ``crossover_hz``, ``phase_margin`` (deg),
+``phase_margin_target`` (deg), ``gain_margins`` (JSON), ``modulus_margin`` (peak |S|,
+dB), ``closed_loop_bandwidth_hz``, ``designed_on``, ``feasible``, ``settings`` (JSON),
+``margins`` (JSON: on the model and on the FRF), ``warnings`` (JSON), ``created``,
+``frfid_version``. The file is changed only through :func:`frfid.fileformat.update_file`
+(atomic; /experiment, /frf and /fit are copied unchanged). An existing
+``/tune/joint<k>`` is replaced only with ``force``; other joints' groups are kept.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any
+
+import control
+import h5py
+import numpy as np
+
+from frfid.errors import FrfidError
+from frfid.fileformat import open_for_reading, read_json_attr, update_file, write_json_attr
+from frfid.tune.evaluate import JointPlant, TuneResult
+
+__all__ = [
+    "DEFAULT_MIN_COHERENCE",
+    "TUNE_GROUP",
+    "existing_tunes",
+    "read_joint_plants",
+    "read_tunes",
+    "write_tunes",
+]
+
+TUNE_GROUP = "tune"
+DEFAULT_MIN_COHERENCE = 0.8
+PADE_ORDER = 3
+
+
+def _joint_count(f: h5py.File, path: Path) -> int:
+    if "frf" in f and "H" in f["frf"]:
+        shape = f["frf"]["H"].shape
+        if len(shape) != 3:
+            raise FrfidError(f"{path}: /frf/H: expected shape (n_out, n_in, F), got {shape}")
+        return int(min(shape[0], shape[1]))
+    if "fit" in f:
+        ks = [int(n[5:]) for n in f["fit"] if n.startswith("joint") and n[5:].isdigit()]
+        if ks:
+            return max(ks)
+    raise FrfidError(f"{path}: neither /frf nor /fit/joint<k>: nothing to tune (run frfid "
+                     "measure and frfid fit first)")
+
+
+def _read_model(g: h5py.Group, where: str) -> tuple[control.TransferFunction, Any]:
+    for key in ("num", "den"):
+        if key not in g:
+            raise FrfidError(f"{where}/{key}: missing")
+    num = np.atleast_1d(np.asarray(g["num"][()], dtype=float))
+    den = np.atleast_1d(np.asarray(g["den"][()], dtype=float))
+    if not (np.all(np.isfinite(num)) and np.all(np.isfinite(den))) or not np.any(den):
+        raise FrfidError(f"{where}: num/den: expected finite coefficients, den not all zero")
+    model = control.tf(num, den)
+    delay = float(g.attrs.get("delay_s", 0.0) or 0.0)
+    if np.isfinite(delay) and delay > 0:
+        pn, pd = control.pade(delay, PADE_ORDER)
+        model = model * control.tf(pn, pd)
+    band = None
+    if "band" in g.attrs:
+        raw = read_json_attr(g, "band")
+        arr = np.asarray(raw, dtype=float).ravel()
+        if arr.size == 2 and np.all(np.isfinite(arr)) and 0 < arr[0] < arr[1]:
+            band = (float(arr[0]), float(arr[1]))
+    return model, band
+
+
+def read_joint_plants(
+    path: str | Path,
+    joints: Sequence[int] | None = None,
+    min_coherence: float = DEFAULT_MIN_COHERENCE,
+) -> list[JointPlant]:
+    """Read what the file knows about each joint's plant.
+
+    Parameters
+    ----------
+    path : str or Path
+    joints : sequence of int, optional
+        1-based joint numbers (default all).
+    min_coherence : float
+        FRF lines with a lower coherence are dropped (0 keeps all).
+
+    Returns
+    -------
+    list of JointPlant
+        ``model``/``fit_band_hz`` None without ``/fit/joint<k>``; ``freq_hz``/``frf``
+        None without ``/frf``.
+
+    Raises
+    ------
+    FrfidError
+        Not an HDF5 file, nothing to tune, a joint that does not exist, bad /fit data.
+
+    Examples
+    --------
+    >>> read_joint_plants("missing.h5")
+    Traceback (most recent call last):
+    ...
+    frfid.errors.FrfidError: missing.h5: file not found
+    """
+    path = Path(path)
+    if not 0 <= min_coherence <= 1:
+        raise FrfidError(f"--min-coherence {min_coherence}: expected a value in [0, 1]")
+    with open_for_reading(path) as f:
+        n = _joint_count(f, path)
+        wanted = list(range(1, n + 1)) if joints is None else list(joints)
+        for k in wanted:
+            if not 1 <= k <= n:
+                raise FrfidError(f"--joint {k}: {path} has joints 1..{n}")
+        has_frf = "frf" in f
+    frf = None
+    if has_frf:
+        from frfid.fileformat import read_frf
+
+        frf = read_frf(path)
+    plants = []
+    with open_for_reading(path) as f:
+        for k in wanted:
+            name = f"joint{k}"
+            model, band = None, None
+            if "fit" in f and name in f["fit"]:
+                model, band = _read_model(f["fit"][name], f"{path}: /fit/{name}")
+            freq, h = None, None
+            if frf is not None:
+                h_all = frf.H[k - 1, k - 1]
+                keep = np.isfinite(h_all) & (h_all != 0)
+                if frf.coherence is not None:
+                    coh = np.nan_to_num(np.asarray(frf.coherence[k - 1, k - 1], float), nan=0.0)
+                    keep &= coh >= min_coherence
+                if keep.sum() >= 3:
+                    freq, h = frf.freq_hz[keep], h_all[keep]
+            plants.append(JointPlant(name, model, band, freq, h))
+    return plants
+
+
+def existing_tunes(path: str | Path, names: Sequence[str]) -> list[str]:
+    """Which of ``names`` (e.g. ``"joint1"``) already have a ``/tune/<name>`` group."""
+    with open_for_reading(path) as f:
+        if TUNE_GROUP not in f:
+            return []
+        return [n for n in names if n in f[TUNE_GROUP]]
+
+
+def _none_to_nan(v: float | None) -> float:
+    return float("nan") if v is None else float(v)
+
+
+def _write_one(g: h5py.Group, r: TuneResult, created: str, version: str) -> None:
+    num, den = r.design.params.num_den()
+    num_d = np.asarray(r.controller_d.num[0][0], dtype=float)
+    den_d = np.asarray(r.controller_d.den[0][0], dtype=float)
+    for key, data, units in (
+        ("num", num, "descending powers of s, s in rad/s; rad -> N m"),
+        ("den", den, "descending powers of s, s in rad/s"),
+        ("num_d", num_d, "descending powers of z, dt in attr dt"),
+        ("den_d", den_d, "descending powers of z, dt in attr dt"),
+    ):
+        g.create_dataset(key, data=data)
+        g[key].attrs["units"] = units
+    m = r.margins
+    s = r.summary()
+    g.attrs["dt"] = float(r.controller_d.dt)
+    write_json_attr(g, "params", r.design.params.as_dict())
+    g.attrs["params_units"] = "k in N m/rad; wz, wp, wi, wlp in rad/s"
+    g.attrs["bandwidth"] = float(r.design.spec.bandwidth_hz)
+    g.attrs["crossover_hz"] = _none_to_nan(s["crossover_hz"])
+    g.attrs["phase_margin"] = _none_to_nan(m.phase_margin_deg)
+    g.attrs["phase_margin_target"] = float(r.design.spec.phase_margin_deg)
+    write_json_attr(g, "gain_margins", {
+        "upper_db": m.gain_margin_upper_db,
+        "lower_db": m.gain_margin_lower_db,
+        "phase_crossovers_hz": m.phase_crossovers_hz,
+        "gain_margins_db": m.gain_margins_db,
+    })
+    g.attrs["modulus_margin"] = float(m.modulus_margin_db)
+    g.attrs["closed_loop_bandwidth_hz"] = _none_to_nan(m.closed_loop_bandwidth_hz)
+    g.attrs["designed_on"] = r.design.designed_on
+    g.attrs["feasible"] = bool(r.design.feasible)
+    g.attrs["phase_margin_sampled"] = _none_to_nan(r.phase_margin_sampled_deg)
+    write_json_attr(g, "settings", {**r.design.spec.as_dict(), "rate_hz": r.rate_hz,
+                                    "designed_on": r.design.designed_on})
+    write_json_attr(g, "margins", {"model": s["margins_model"], "frf": s["margins_frf"]})
+    write_json_attr(g, "warnings", r.warnings)
+    g.attrs["created"] = created
+    g.attrs["frfid_version"] = version
+
+
+def write_tunes(path: str | Path, results: Sequence[TuneResult], force: bool = False) -> list[str]:
+    """Store controllers under ``/tune/joint<k>``, atomically.
+
+    Parameters
+    ----------
+    path : str or Path
+    results : sequence of TuneResult
+        All must be ``ok``: a controller with a problem is never saved.
+    force : bool
+        Replace existing ``/tune/joint<k>`` groups of these joints.
+
+    Returns
+    -------
+    list of str
+        The joint groups that were replaced.
+
+    Raises
+    ------
+    FrfidError
+        A result has a problem, or a group exists and ``force`` is false (the file is
+        left unchanged in both cases).
+    """
+    path = Path(path)
+    bad = [p for r in results for p in r.problems]
+    if bad:
+        raise FrfidError("not saved: " + "; ".join(bad))
+    names = [r.plant.name for r in results]
+    replaced = existing_tunes(path, names)
+    if replaced and not force:
+        raise FrfidError(
+            f"{path}: /tune/{replaced[0]}: exists from an earlier tune; use --force to replace it"
+        )
+    from frfid import __version__
+
+    created = datetime.now(UTC).isoformat(timespec="seconds")
+
+    def change(f: h5py.File) -> None:
+        g = f.require_group(TUNE_GROUP)
+        g.attrs["created"] = created
+        g.attrs["frfid_version"] = __version__
+        for r in results:
+            if r.plant.name in g:
+                del g[r.plant.name]
+            _write_one(g.create_group(r.plant.name), r, created, __version__)
+
+    update_file(path, change)
+    return replaced
+
+
+def read_tunes(path: str | Path) -> dict[str, dict[str, Any]]:
+    """Read every ``/tune/joint<k>`` of a file.
+
+    Returns
+    -------
+    dict
+        ``{"joint1": {"num", "den", "num_d", "den_d": ndarray, "dt": float,
+        "params": dict, "controller": control.TransferFunction,
+        "controller_d": control.TransferFunction, ...attrs}}``.
+
+    Raises
+    ------
+    FrfidError
+        No ``/tune`` group.
+
+    Examples
+    --------
+    >>> read_tunes("missing.h5")
+    Traceback (most recent call last):
+    ...
+    frfid.errors.FrfidError: missing.h5: file not found
+    """
+    path = Path(path)
+    out: dict[str, dict[str, Any]] = {}
+    with open_for_reading(path) as f:
+        if TUNE_GROUP not in f:
+            raise FrfidError(f"{path}: /tune: missing (run frfid tune {path} first)")
+        for name, g in f[TUNE_GROUP].items():
+            entry: dict[str, Any] = {k: g[k][()] for k in ("num", "den", "num_d", "den_d")}
+            for key, raw in g.attrs.items():
+                if key in ("params", "gain_margins", "settings", "margins", "warnings"):
+                    entry[key] = read_json_attr(g, key)
+                else:
+                    entry[key] = raw.decode() if isinstance(raw, bytes) else raw
+            entry["controller"] = control.tf(entry["num"], entry["den"])
+            entry["controller_d"] = control.tf(entry["num_d"], entry["den_d"], float(entry["dt"]))
+            out[name] = entry
+    return out

@@ -1,0 +1,67 @@
+"""A synthetic frfid file for the tune tests: /experiment, /frf and /fit of a known robot.
+
+The FRF is the robot file's true linear FRF (noise-free unless ``noise`` is given) on the
+lines a default measurement has (0.25 Hz steps up to 200 Hz); /fit/joint<k> holds the
+true second-order parts K/(s (tau s + 1)) (what a perfect fit of the slave returns),
+with the fit band 0.25-20 Hz. Built with h5py only, so the tests do not depend on the
+measure and fit stages.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import h5py
+import numpy as np
+
+from frfid.fileformat import write_new_file, write_root_attrs
+from frfid.robots import load_robot
+
+FREQ_HZ = np.arange(1, 801) * 0.25
+FIT_BAND_HZ = [0.25, 20.0]
+
+
+def make_file(
+    path: Path,
+    robot: str = "slave",
+    with_fit: bool = True,
+    with_frf: bool = True,
+    noise: float = 0.0,
+    seed: int = 0,
+) -> Path:
+    """Write the synthetic file and return its path."""
+    r = load_robot(robot)
+    rng = np.random.default_rng(seed)
+
+    def fill(f: h5py.File) -> None:
+        write_root_attrs(f, robot)
+        exp = f.create_group("experiment")
+        exp.attrs["fs"] = 4000.0
+        for k in range(1, r.n_joints + 1):
+            g = exp.create_group(f"joint{k}")
+            t = np.arange(64) / 4000.0
+            g["t"] = t
+            g["d"] = np.sin(t * k)
+            g["u"] = np.outer(np.cos(t), np.ones(3))
+            g["y"] = np.outer(np.sin(t), np.arange(1, 4))
+        if with_frf:
+            H = r.true_frf(FREQ_HZ)
+            if noise:
+                H = H * (1 + noise * (rng.standard_normal(H.shape)
+                                      + 1j * rng.standard_normal(H.shape)) / np.sqrt(2))
+            g = f.create_group("frf")
+            g["freq"] = FREQ_HZ
+            g["H"] = H
+            g["coherence"] = np.ones(H.shape)
+        if with_fit:
+            fit = f.create_group("fit")
+            for k, j in enumerate(r.joints, start=1):
+                tf = j.rigid_tf()
+                g = fit.create_group(f"joint{k}")
+                g["num"] = np.asarray(tf.num[0][0], dtype=float)
+                g["den"] = np.asarray(tf.den[0][0], dtype=float)
+                g.attrs["band"] = json.dumps(FIT_BAND_HZ)
+                g.attrs["form"] = "K/(s (tau s + 1))"
+
+    return write_new_file(path, fill)
