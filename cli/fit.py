@@ -1,0 +1,211 @@
+"""CLI for the fit stage: ``frfid fit [FILE]``.
+
+Parsing, calling the library and printing only; the numerics live in :mod:`frfid.fit`.
+"""
+
+from __future__ import annotations
+
+from enum import StrEnum
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+from rich.table import Table
+
+from frfid.errors import FrfidError
+from frfid_cli.common import console, err_console, print_json, progress_bar, user_errors
+
+__all__ = ["register"]
+
+DEFAULT_FILE = Path("data/slave.h5")
+
+
+class Weighting(StrEnum):
+    auto = "auto"
+    std = "std"
+    relative = "relative"
+    coherence = "coherence"
+    uniform = "uniform"
+    user = "user"
+
+
+def register(app: typer.Typer) -> None:
+    """Add ``fit`` to the application."""
+    app.command("fit")(fit)
+
+
+def fit(
+    file: Annotated[
+        Path | None,
+        typer.Argument(
+            help="HDF5 file with a /frf group (an frfid measurement or an analyser export)."
+            " Default data/slave.h5.",
+            show_default=False,
+        ),
+    ] = None,
+    robot: Annotated[
+        str | None,
+        typer.Option(help="Shortcut for the file data/<ROBOT>.h5 (master or slave).",
+                     show_default=False),
+    ] = None,
+    order: Annotated[
+        str,
+        typer.Option(
+            help="NUM/DEN: numerator degree / number of poles, fixed integrators included."
+            " 0/2 with --integrators 1 is the joint model K/(s (tau s + 1)); 2/4 adds a"
+            " resonance/anti-resonance pair.",
+        ),
+    ] = "0/2",
+    integrators: Annotated[
+        int, typer.Option(help="Fixed poles at the origin (0, 1 or 2), counted in DEN.")
+    ] = 1,
+    delay: Annotated[
+        bool, typer.Option("--delay", help="Also fit an input delay T >= 0 (s).")
+    ] = False,
+    minimum_phase: Annotated[
+        bool, typer.Option("--minimum-phase", help="Keep the fitted zeros in the left half plane.")
+    ] = False,
+    weighting: Annotated[
+        Weighting,
+        typer.Option(
+            help="Weight of each line's complex error: std = 1/H_std (auto's choice when the"
+            " file has /frf/H_std), relative = 1/|H| (auto's choice otherwise), coherence ="
+            " sqrt(g2/(1-g2))/|H|, uniform = 1, user = --weights.",
+        ),
+    ] = Weighting.auto,
+    weights: Annotated[
+        Path | None,
+        typer.Option(help="Text file with one weight per line of /frf/freq (implies"
+                     " --weighting user).", show_default=False),
+    ] = None,
+    fmin: Annotated[
+        float | None,
+        typer.Option(help="Lowest fitted frequency in Hz. Default: the lowest usable line"
+                     " (see --min-coherence, --max-rel-std).", show_default=False),
+    ] = None,
+    fmax: Annotated[
+        float | None,
+        typer.Option(
+            help="Highest fitted frequency in Hz. Default for the joint model: 20 Hz, or half"
+            " the frequency where a flexible mode starts to show (|H| w^2 falls 10 % below its"
+            " running maximum), or the highest usable line, whichever is lowest; other"
+            " orders: the highest usable line.",
+            show_default=False,
+        ),
+    ] = None,
+    exclude: Annotated[
+        str,
+        typer.Option(help="Lines to leave out, in Hz: values or ranges, e.g. 50,99.5-100.5."),
+    ] = "",
+    min_coherence: Annotated[
+        float,
+        typer.Option(help="Lines whose coherence is below this are not fitted (0 keeps all)."),
+    ] = 0.8,
+    max_rel_std: Annotated[
+        float,
+        typer.Option(help="Lines whose relative standard deviation H_std/|H| is above this"
+                     " are not fitted (inf keeps all)."),
+    ] = 0.1,
+    all_elements: Annotated[
+        bool, typer.Option("--all", help="Also fit the off-diagonal (coupling) elements.")
+    ] = False,
+    zoh: Annotated[
+        bool,
+        typer.Option(
+            "--zoh/--no-zoh",
+            help="When the file records a sample rate fs (/experiment), take the zero-order"
+            " hold's half-sample delay 1/(2 fs) s as known: removed from the data before the"
+            " fit, not part of the stored model.",
+        ),
+    ] = True,
+    force: Annotated[
+        bool, typer.Option("--force", help="Replace an existing /fit group.")
+    ] = False,
+    json_out: Annotated[bool, typer.Option("--json", help="Print the results as JSON.")] = False,
+    plot: Annotated[
+        Path | None,
+        typer.Option(help="Write one Bode PNG per fitted element into this folder.",
+                     show_default=False),
+    ] = None,
+) -> None:
+    """Fit transfer functions to each joint's FRF and store them in the file under /fit.
+
+    Weighted complex least squares (Levy start, Sanathanan-Koerner iterations, output-error
+    refinement) with stable poles; prints K, tau, J = tau/K, b = 1/K (or the chosen
+    order's parameters) with standard errors, and the fit quality ARE, MRE and chi2
+    (about 1 when the misfit is measurement noise).
+    """
+    from frfid.fileformat import read_frf
+    from frfid.fit.api import fit_file, load_weights
+    from frfid.fit.band import parse_exclude
+    from frfid.fit.plots import plot_file_fits
+    from frfid.fit.store import has_fit, write_fits
+
+    with user_errors():
+        path = _target(file, robot)
+        frf = read_frf(path)
+        if has_fit(path) and not force:
+            raise FrfidError(f"{path}: /fit: exists from an earlier fit; use --force to replace it")
+        user_w = None if weights is None else load_weights(weights, frf.freq_hz.size)
+        options: dict[str, Any] = dict(
+            order=order, integrators=integrators, delay=delay, minimum_phase=minimum_phase,
+            weighting=weighting.value, weights=user_w, fmin=fmin, fmax=fmax,
+            exclude=parse_exclude(exclude), min_coherence=min_coherence,
+            max_rel_std=max_rel_std,
+        )
+        with progress_bar("fitting", enabled=not json_out) as update:
+            fits = fit_file(path, all_elements=all_elements, zoh=zoh, progress=update, frf=frf,
+                            **options)
+        pngs = plot_file_fits(fits, frf, plot) if plot is not None else []
+        replaced = write_fits(fits, force=force)
+    if json_out:
+        print_json({
+            "file": str(path),
+            "replaced": replaced,
+            "fits": [r.summary() for r in fits.results],
+            "skipped": fits.skipped,
+            "plots": [str(p) for p in pngs],
+        })
+        return
+    _print_table(fits)
+    for name, reason in fits.skipped.items():
+        err_console.print(f"frfid: warning: {name} not fitted: {reason}", markup=False)
+    note = " (replaced the earlier /fit)" if replaced else ""
+    console.print(f"wrote {path}:/fit{note}", markup=False)
+    for p in pngs:
+        console.print(f"wrote {p}", markup=False)
+
+
+def _target(file: Path | None, robot: str | None) -> Path:
+    if robot is not None:
+        if file is not None:
+            raise FrfidError(f"--robot {robot} and FILE {file}: give one of them, not both")
+        if robot not in ("master", "slave"):
+            raise FrfidError(f"--robot {robot}: expected master or slave (or give a FILE)")
+        return Path("data") / f"{robot}.h5"
+    return DEFAULT_FILE if file is None else file
+
+
+def _pm(value: float, std: float) -> str:
+    return f"{value:.4g} ± {std:.2g}"
+
+
+def _print_table(fits: Any) -> None:
+    for res in fits.results:
+        q, a = res.quality, res.above
+        table = Table(title=f"{res.name}: {res.structure.form}", title_justify="left")
+        table.add_column("parameter")
+        table.add_column("value ± std", justify="right")
+        for name, p in res.params.items():
+            table.add_row(name, _pm(p["value"], p["std"]))
+        lo, hi = res.band_hz
+        table.add_row("band (Hz)", f"{lo:.3g}-{hi:.3g} ({q.n_lines} lines; {res.band_rule})")
+        table.add_row("weighting", res.weighting)
+        if res.known_delay_s:
+            table.add_row("ZOH delay removed", f"{res.known_delay_s * 1e3:.4g} ms")
+        table.add_row("ARE / MRE", f"{q.are:.2%} / {q.mre:.2%}")
+        chi = "-" if q.chi2 is None else f"{q.chi2:.3g} ({q.verdict})"
+        table.add_row("chi2", chi)
+        if a.n_lines:
+            table.add_row("above band", f"ARE {a.are:.1%}, MRE {a.mre:.1%} ({a.n_lines} lines)")
+        console.print(table)

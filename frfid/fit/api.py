@@ -1,0 +1,429 @@
+"""Fit transfer functions to FRFs: on arrays (:func:`fit_frf`) and on a file (:func:`fit_file`).
+
+The pipeline per element (docs/FIT.md has the formulas):
+
+1. band: coherent finite lines in [fmin, fmax] minus exclusions (:mod:`frfid.fit.band`);
+2. weights (:mod:`frfid.fit.weights`);
+3. normalisation: ``s' = j w / w0`` with w0 the geometric mean of the band (rad/s) and
+   ``H' = H / h0`` with h0 the geometric mean of ``|H| |s'|^k``, so every coefficient is
+   O(1);
+4. Sanathanan-Koerner iterations from the Levy start (:mod:`frfid.fit.linear`); with a
+   delay, the start delay is the best of a scan of short SK fits of the
+   delay-compensated data;
+5. output-error refinement over a stable parametrisation (:mod:`frfid.fit.refine`);
+6. standard errors and fit quality (:mod:`frfid.fit.quality`).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from frfid.errors import FrfidError
+from frfid.fileformat import open_for_reading, read_frf
+from frfid.fit.band import DEFAULT_MAX_REL_STD, DEFAULT_MIN_COHERENCE, select_band
+from frfid.fit.linear import sanathanan_koerner
+from frfid.fit.models import (
+    Coefficients,
+    ModelStructure,
+    denormalise,
+    evaluate,
+    parse_order,
+    to_descending,
+)
+from frfid.fit.quality import coefficient_jacobian, covariance, fit_quality
+from frfid.fit.refine import refine, weighted_residual
+from frfid.fit.result import FitResult, element_name, named_parameters
+from frfid.fit.weights import line_weights, resolve_weighting
+from frfid.frf import FRF
+
+_DELAY_GRID = 41
+_CANCEL_RTOL = 0.005
+
+__all__ = [
+    "FileFit",
+    "fit_file",
+    "fit_frf",
+    "fit_settings",
+    "load_weights",
+    "make_structure",
+    "sample_rate",
+]
+
+
+def make_structure(
+    order: str | tuple[int, int] = "0/2",
+    integrators: int = 1,
+    delay: bool = False,
+    minimum_phase: bool = False,
+) -> ModelStructure:
+    """Build a :class:`ModelStructure` from the CLI-style options.
+
+    Examples
+    --------
+    >>> make_structure("2/4").n_params
+    6
+    """
+    m, n = parse_order(order) if isinstance(order, str) else order
+    return ModelStructure(int(m), int(n), int(integrators), bool(delay), bool(minimum_phase))
+
+
+def _vector(name: str, a: np.ndarray | None, size: int, where: str) -> np.ndarray | None:
+    if a is None:
+        return None
+    a = np.asarray(a)
+    if a.shape != (size,):
+        raise FrfidError(f"{where}: {name}: expected shape ({size},), got {a.shape}")
+    return a
+
+
+def fit_frf(
+    freq_hz: np.ndarray,
+    H: np.ndarray,
+    H_std: np.ndarray | None = None,
+    coherence: np.ndarray | None = None,
+    *,
+    order: str | tuple[int, int] = "0/2",
+    integrators: int = 1,
+    delay: bool = False,
+    minimum_phase: bool = False,
+    weighting: str = "auto",
+    weights: np.ndarray | None = None,
+    fmin: float | None = None,
+    fmax: float | None = None,
+    exclude: Sequence[tuple[float, float]] = (),
+    min_coherence: float = DEFAULT_MIN_COHERENCE,
+    max_rel_std: float = DEFAULT_MAX_REL_STD,
+    element: tuple[int, int] = (0, 0),
+    known_delay_s: float = 0.0,
+    where: str = "FRF",
+) -> FitResult:
+    """Fit a continuous-time transfer function to one SISO FRF.
+
+    Parameters
+    ----------
+    freq_hz : ndarray, shape (F,)
+        Frequency lines in Hz, increasing.
+    H : ndarray, shape (F,), complex
+        The FRF (any units; a joint's is rad/(N m)).
+    H_std : ndarray, shape (F,), optional
+        Standard deviation of the complex estimate per line (units of H).
+    coherence : ndarray, shape (F,), optional
+        Coherence in [0, 1]; lines below ``min_coherence`` are not fitted.
+    order : str or (int, int)
+        ``"NUM/DEN"``: numerator degree and number of poles (integrators included).
+        Default ``"0/2"``, with one integrator the joint model K / (s (tau s + 1)).
+    integrators : int
+        Fixed poles at the origin, 0..2 (default 1).
+    delay : bool
+        Also fit an input delay T >= 0 (s).
+    minimum_phase : bool
+        Keep the zeros in the left half plane.
+    weighting : {"auto", "std", "relative", "coherence", "uniform", "user"}
+        ``auto``: ``std`` (1 / H_std) when H_std is given, else ``relative`` (1 / |H|).
+    weights : ndarray, shape (F,), optional
+        User weights per line (implies ``weighting="user"``).
+    fmin, fmax : float, optional
+        Band in Hz (default: the rule of :mod:`frfid.fit.band`).
+    exclude : sequence of (low, high)
+        Intervals in Hz to leave out.
+    min_coherence : float
+        Coherence threshold (0 keeps every line).
+    max_rel_std : float
+        Lines with ``H_std / |H|`` above this are not fitted (``inf`` keeps every line).
+    element : (int, int)
+        (output, input), 0-based; names the result.
+    known_delay_s : float
+        A delay known beforehand, s (e.g. the zero-order hold's half sample period of a
+        sampled rig): removed from the data before the fit; not part of the model
+        (``FitResult.known_delay_s`` records it).
+    where : str
+        Names the data in error messages.
+
+    Returns
+    -------
+    FitResult
+
+    Raises
+    ------
+    FrfidError
+        Bad options, non-finite lines in the band, fewer lines than parameters, or an
+        order the data cannot determine.
+
+    Examples
+    --------
+    >>> f = np.logspace(-1, 1.3, 100)
+    >>> s = 2j * np.pi * f
+    >>> H = 1.25 / (s * (0.1 * s + 1))
+    >>> r = fit_frf(f, H * (1 + 0.01 * np.random.default_rng(0).standard_normal(100)))
+    >>> abs(r.value("tau") / 0.1 - 1) < 0.01
+    True
+    """
+    freq_hz = np.asarray(freq_hz, dtype=float)
+    F = freq_hz.size
+    if freq_hz.ndim != 1 or F == 0 or not np.all(np.isfinite(freq_hz)) or np.any(freq_hz <= 0):
+        raise FrfidError(f"{where}: freq: expected a 1-D array of positive frequencies in Hz")
+    if np.any(np.diff(freq_hz) <= 0):
+        raise FrfidError(f"{where}: freq: expected strictly increasing frequencies (Hz)")
+    H = _vector("H", H, F, where).astype(complex)
+    if not (np.isfinite(known_delay_s) and known_delay_s >= 0):
+        raise FrfidError(f"{where}: known delay: expected a non-negative time in s")
+    H = H * np.exp(2j * np.pi * freq_hz * known_delay_s)
+    H_std = _vector("H_std", H_std, F, where)
+    coherence = _vector("coherence", coherence, F, where)
+    weights = _vector("weights", weights, F, where)
+    structure = make_structure(order, integrators, delay, minimum_phase)
+    band = select_band(freq_hz, H, structure, coherence, H_std, fmin, fmax, list(exclude),
+                       min_coherence, max_rel_std, where)
+    method = resolve_weighting(weighting, H_std, weights)
+    mask = band.mask
+
+    def on_band(a: np.ndarray | None) -> np.ndarray | None:
+        return None if a is None else np.asarray(a)[mask]
+
+    f_b, H_b, std_b = freq_hz[mask], H[mask], on_band(H_std)
+    w_b = line_weights(method, H_b, std_b, on_band(coherence), on_band(weights), where)
+    if np.count_nonzero(w_b) < structure.n_params:
+        raise FrfidError(f"{where}: fewer lines with non-zero weight than parameters")
+    coef, iterations, nfev, cov = _fit_core(f_b, H_b, w_b, structure, where)
+    model_b = evaluate(coef, structure.integrators, 2j * np.pi * f_b)
+    above = band.valid & (freq_hz > band.fmax_hz)
+    model_above = evaluate(coef, structure.integrators, 2j * np.pi * freq_hz[above])
+    num, den = to_descending(coef, structure.integrators)
+    return FitResult(
+        structure=structure,
+        num=num,
+        den=den,
+        delay_s=coef.delay,
+        known_delay_s=known_delay_s,
+        params=named_parameters(coef, cov, structure),
+        element=element,
+        band_hz=(band.fmin_hz, band.fmax_hz),
+        band_rule=band.rule,
+        weighting=method,
+        quality=fit_quality(H_b, model_b, std_b, structure.n_params),
+        above=fit_quality(H[above], model_above, on_band_or_none(H_std, above), 0),
+        freq_hz=f_b,
+        covariance=cov,
+        valid_hz=(float(freq_hz[band.valid][0]), float(freq_hz[band.valid][-1])),
+        iterations=iterations,
+        nfev=nfev,
+    )
+
+
+def on_band_or_none(a: np.ndarray | None, mask: np.ndarray) -> np.ndarray | None:
+    """``a[mask]`` or None."""
+    return None if a is None else np.asarray(a, dtype=float)[mask]
+
+
+def _fit_core(
+    freq_hz: np.ndarray, H: np.ndarray, w: np.ndarray, structure: ModelStructure, where: str
+) -> tuple[Coefficients, int, int, np.ndarray]:
+    """SK + refinement on the band; returns physical coefficients and their covariance."""
+    k = structure.integrators
+    omega = 2 * np.pi * freq_hz
+    w0 = float(np.exp(np.mean(np.log(omega))))
+    s = 1j * omega / w0
+    h0 = float(np.exp(np.mean(np.log(np.abs(H) * np.abs(s) ** k))))
+    Hn, wn = H / h0, w * h0
+    if structure.delay:
+        delay0 = _initial_delay(s, Hn, wn, structure)
+        start, iterations = sanathanan_koerner(s, Hn, wn, structure, delay=delay0)
+    else:
+        start, iterations = sanathanan_koerner(s, Hn, wn, structure)
+    result = refine(s, Hn, wn, structure, start)
+    coef = result.coef
+    if not (np.all(np.isfinite(coef.num)) and np.all(np.isfinite(coef.den))):
+        raise FrfidError(f"{where}: the fit diverged; lower --order or narrow the band")
+    _check_cancellation(coef, w0, structure, where)
+    jac = coefficient_jacobian(s, wn, coef, structure)
+    res = weighted_residual(s, Hn, wn, coef, k)
+    cov_n = covariance(jac, res, where)
+    phys = denormalise(coef, k, w0, h0)
+    scale = np.concatenate([
+        h0 * w0 ** (k - np.arange(coef.num.size)),
+        w0 ** -np.arange(1.0, coef.den.size),
+        [1 / w0] if structure.delay else [],
+    ])
+    return phys, iterations, result.nfev, cov_n * np.outer(scale, scale)
+
+
+def _check_cancellation(
+    coef: Coefficients, w0: float, structure: ModelStructure, where: str
+) -> None:
+    """Refuse a fit in which a pole and a zero (nearly) cancel: the order is too high.
+
+    An order above what the data support spends its extra pole on fitting noise and puts
+    a zero on top of it; a pair closer than ``_CANCEL_RTOL`` (0.5 %) of the pole's
+    magnitude is such a pair.
+    """
+    if coef.num.size < 2 or coef.den.size < 2:
+        return
+    poles = np.polynomial.polynomial.polyroots(coef.den)
+    zeros = np.polynomial.polynomial.polyroots(coef.num)
+    for p in poles:
+        gap = np.min(np.abs(zeros - p))
+        if gap < _CANCEL_RTOL * abs(p):
+            raise FrfidError(
+                f"{where}: order {structure.order}: a pole and a zero cancel at"
+                f" {abs(p) * w0 / (2 * np.pi):.4g} Hz, the data do not support this order;"
+                " lower --order"
+            )
+
+
+def _initial_delay(
+    s: np.ndarray, H: np.ndarray, w: np.ndarray, structure: ModelStructure
+) -> float:
+    """Start value of the delay (normalised time): a scan over 0..2 pi / w_max.
+
+    For each candidate T a short SK fit of the delay-compensated data is made and the T
+    with the smallest output error wins; a delay's phase is too large for a rational
+    start to absorb, so it cannot be read off a delay-free fit.
+    """
+    grid = np.linspace(0.0, 2 * np.pi / float(np.max(s.imag)), _DELAY_GRID)
+    best, best_cost = 0.0, np.inf
+    for T in grid:
+        coef, _ = sanathanan_koerner(s, H, w, structure, delay=float(T), max_iter=4)
+        r = weighted_residual(s, H, w, coef, structure.integrators)
+        cost = float(r @ r)
+        if np.isfinite(cost) and cost < best_cost:
+            best, best_cost = float(T), cost
+    return best
+
+
+def load_weights(path: str | Path, n_lines: int) -> np.ndarray:
+    """Read a user weight vector: a text file with one number per FRF line.
+
+    Examples
+    --------
+    >>> import tempfile, os
+    >>> p = os.path.join(tempfile.mkdtemp(), "w.txt")
+    >>> _ = open(p, "w").write("1\\n2\\n")
+    >>> load_weights(p, 2).tolist()
+    [1.0, 2.0]
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise FrfidError(f"{path}: --weights file not found")
+    try:
+        w = np.loadtxt(path, dtype=float, ndmin=1, delimiter=None)
+    except ValueError as exc:
+        raise FrfidError(f"{path}: --weights: expected one number per line ({exc})") from None
+    w = w.ravel()
+    if w.size != n_lines:
+        raise FrfidError(f"{path}: --weights: expected {n_lines} values (one per line of"
+                         f" /frf/freq), got {w.size}")
+    return w
+
+
+@dataclass
+class FileFit:
+    """The fits of one file: results per element, skipped off-diagonal elements, settings."""
+
+    path: Path
+    results: list[FitResult]
+    skipped: dict[str, str] = field(default_factory=dict)
+    settings: dict[str, Any] = field(default_factory=dict)
+
+
+def fit_settings(**options: Any) -> dict[str, Any]:
+    """The settings dictionary stored with a fit (JSON-ready)."""
+    out = dict(options)
+    if out.get("weights") is not None:
+        out["weights"] = "user vector"
+    out["exclude"] = [list(e) for e in out.get("exclude", ())]
+    return out
+
+
+def sample_rate(path: str | Path) -> float | None:
+    """The sample rate (Hz) recorded in ``/experiment`` attrs ``fs``, or None."""
+    with open_for_reading(path) as f:
+        if "experiment" not in f or "fs" not in f["experiment"].attrs:
+            return None
+        fs = float(f["experiment"].attrs["fs"])
+    return fs if np.isfinite(fs) and fs > 0 else None
+
+
+def fit_file(
+    path: str | Path,
+    *,
+    all_elements: bool = False,
+    zoh: bool = True,
+    progress: Callable[[float], None] | None = None,
+    frf: FRF | None = None,
+    **options: Any,
+) -> FileFit:
+    """Fit the diagonal (or, with ``all_elements``, every) element of a file's ``/frf/H``.
+
+    Parameters
+    ----------
+    path : str or Path
+        An frfid HDF5 file, or any HDF5 file with a ``/frf`` group (``freq`` in Hz, ``H``
+        of shape (n_out, n_in, F), optionally ``H_std`` and ``coherence``).
+    all_elements : bool
+        Also fit the off-diagonal elements; one that cannot be fitted (e.g. too few
+        coherent lines) is reported in ``skipped`` instead of failing the whole run.
+    zoh : bool
+        When the file records a sample rate (``/experiment`` attr ``fs``), treat the
+        zero-order hold's half-sample delay ``1 / (2 fs)`` as a known delay
+        (``known_delay_s`` of :func:`fit_frf`): the FRF of a sampled rig is the continuous
+        plant times ``exp(-s / (2 fs))``, and the joint model's tau is sensitive to that
+        phase above its corner. Files with only ``/frf`` are fitted as they are.
+    progress : callable, optional
+        ``progress(fraction_done)``.
+    frf : FRF, optional
+        Use this FRF instead of reading ``path`` (``path`` then only names it).
+    **options
+        Passed to :func:`fit_frf` (order, integrators, delay, minimum_phase, weighting,
+        weights, fmin, fmax, exclude, min_coherence, max_rel_std).
+
+    Returns
+    -------
+    FileFit
+
+    Examples
+    --------
+    >>> import h5py, tempfile, os
+    >>> p = os.path.join(tempfile.mkdtemp(), "a.h5")
+    >>> f = np.logspace(-1, 1.3, 60)
+    >>> s = 2j * np.pi * f
+    >>> with h5py.File(p, "w") as h:
+    ...     _ = h.create_dataset("frf/freq", data=f)
+    ...     _ = h.create_dataset("frf/H", data=(2 / (s * (0.1 * s + 1)))[None, None])
+    >>> round(fit_file(p).results[0].value("K"), 6)
+    2.0
+    """
+    path = Path(path)
+    frf = read_frf(path) if frf is None else frf
+    fs = sample_rate(path) if zoh else None
+    known_delay = 0.0 if fs is None else 0.5 / fs
+    n_out, n_in = frf.shape
+    pairs = [(i, i) for i in range(min(n_out, n_in))]
+    if all_elements:
+        pairs += [(i, j) for i in range(n_out) for j in range(n_in) if i != j]
+    results: list[FitResult] = []
+    skipped: dict[str, str] = {}
+    for count, (i, j) in enumerate(pairs):
+        name = element_name(i, j)
+
+        def pick(a: np.ndarray | None, i: int = i, j: int = j) -> np.ndarray | None:
+            return None if a is None else a[i, j, :]
+
+        try:
+            results.append(fit_frf(
+                frf.freq_hz, frf.H[i, j, :], pick(frf.H_std), pick(frf.coherence),
+                element=(i, j), known_delay_s=known_delay, where=f"{path}: {name}",
+                **options,
+            ))
+        except FrfidError as exc:
+            if i == j:
+                raise
+            skipped[name] = str(exc)
+        if progress is not None:
+            progress((count + 1) / len(pairs))
+    settings = fit_settings(all_elements=all_elements, zoh_delay_s=known_delay, **options)
+    return FileFit(path, results, skipped, settings)

@@ -1,0 +1,267 @@
+"""Which frequency lines a fit uses: the band rule.
+
+Default rule (documented in docs/FIT.md):
+
+1. A line is *valid* when H is finite there, its coherence (if the file has one) is at
+   least ``min_coherence`` (default 0.8) and its relative standard deviation
+   ``H_std / |H|`` (if known) at most ``max_rel_std`` (default 0.1, about what coherence
+   0.8 gives with ten averages). The second test drops e.g. the Welch lines next to DC,
+   which window leakage of an integrating plant biases by more than their H_std says.
+2. ``fmin`` defaults to the lowest valid line.
+3. ``fmax`` defaults, for the joint model K / (s (tau s + 1)), to the smallest of
+   ``DEFAULT_FMAX_HZ`` (20 Hz, five times the stiffest built-in joint's corner), the highest
+   valid line and the *flex guard* below; for any other structure (the user asked for
+   more poles, e.g. 2/4 to capture a resonance) to the highest valid line.
+4. Lines inside ``exclude`` (Hz intervals) are dropped.
+
+Flex guard: a rigid joint K / (s (tau s + 1)) has ``g(f) = |H| (2 pi f)^2`` rising
+monotonically to K / tau. An anti-resonance (of any flexible mode of unit DC gain, which
+comes before its resonance on a collocated joint) makes g fall. The guard is the first
+valid line where an 11-line running median of g drops ``GUARD_DROP`` (10 %, more on noisy
+data: :func:`guard_drop`) below its running maximum; the default band ends
+``GUARD_RATIO`` (a factor 2) below it, where a flexible mode of the built-in master
+changes |H| by about 2 % (docs/FIT.md shows the numbers).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.ndimage import median_filter
+
+from frfid.errors import FrfidError
+from frfid.fit.models import ModelStructure
+
+__all__ = [
+    "DEFAULT_FMAX_HZ",
+    "DEFAULT_MAX_REL_STD",
+    "DEFAULT_MIN_COHERENCE",
+    "Band",
+    "flex_guard",
+    "guard_drop",
+    "parse_exclude",
+    "select_band",
+]
+
+DEFAULT_FMAX_HZ = 20.0
+DEFAULT_MIN_COHERENCE = 0.8
+GUARD_DROP = 0.10
+GUARD_RATIO = 2.0
+DEFAULT_MAX_REL_STD = 0.10
+_GUARD_MEDIAN_LINES = 11
+
+
+@dataclass(frozen=True)
+class Band:
+    """The lines a fit uses.
+
+    Attributes
+    ----------
+    mask : ndarray of bool, shape (F,)
+        True on the fitted lines.
+    fmin_hz, fmax_hz : float
+        The band edges in Hz (the requested or the default ones).
+    rule : str
+        How fmax was chosen: ``"user"``, ``"default"``, ``"flex guard at X Hz"``, ...
+    valid : ndarray of bool, shape (F,)
+        Finite and coherent lines, in or out of the band (for the misfit above it).
+    """
+
+    mask: np.ndarray
+    fmin_hz: float
+    fmax_hz: float
+    rule: str
+    valid: np.ndarray
+
+    @property
+    def n_lines(self) -> int:
+        """Number of fitted lines."""
+        return int(self.mask.sum())
+
+
+def parse_exclude(text: str) -> list[tuple[float, float]]:
+    """Parse ``"50,99.5-100.5"`` (Hz) into intervals; a single value is a 1e-9 Hz interval.
+
+    Examples
+    --------
+    >>> parse_exclude("50, 99.5-100.5")
+    [(50.0, 50.0), (99.5, 100.5)]
+    """
+    out: list[tuple[float, float]] = []
+    for item in filter(None, (p.strip() for p in text.split(","))):
+        try:
+            lo, _, hi = item.partition("-")
+            a, b = float(lo), float(hi) if hi else float(lo)
+        except ValueError:
+            raise FrfidError(
+                f"--exclude {text!r}: expected Hz values or ranges like 50,99.5-100.5"
+            ) from None
+        if not (np.isfinite(a) and np.isfinite(b)) or b < a:
+            raise FrfidError(f"--exclude {item!r}: expected LOW-HIGH with LOW <= HIGH (Hz)")
+        out.append((a, b))
+    return out
+
+
+def flex_guard(freq_hz: np.ndarray, H: np.ndarray, valid: np.ndarray) -> float | None:
+    """The first valid line where |H| (2 pi f)^2 falls 10 % below its running maximum.
+
+    Parameters
+    ----------
+    freq_hz : ndarray, shape (F,)
+        Lines in Hz.
+    H : ndarray, shape (F,), complex
+    valid : ndarray of bool, shape (F,)
+
+    Returns
+    -------
+    float or None
+        The guard frequency in Hz, or None when g never drops (no flexible mode seen).
+
+    Examples
+    --------
+    >>> f = np.logspace(-1, 2, 300)
+    >>> s = 2j * np.pi * f
+    >>> rigid = 5 / (s * (0.05 * s + 1))
+    >>> flex_guard(f, rigid, np.ones(300, bool)) is None
+    True
+    """
+    idx = np.flatnonzero(valid)
+    if idx.size < 2 * _GUARD_MEDIAN_LINES:
+        return None
+    g = np.abs(H[idx]) * (2 * np.pi * freq_hz[idx]) ** 2
+    drop = guard_drop(g)
+    g = median_filter(g, size=_GUARD_MEDIAN_LINES, mode="nearest")
+    running_max = np.maximum.accumulate(g)
+    dropped = np.flatnonzero(g < (1 - drop) * running_max)
+    return float(freq_hz[idx[dropped[0]]]) if dropped.size else None
+
+
+def guard_drop(g: np.ndarray) -> float:
+    """The relative drop of the smoothed g that counts as a flexible mode.
+
+    ``max(GUARD_DROP, 1 - exp(-8 sigma_m))`` with ``sigma_m`` the standard deviation of
+    the running median of log g: the line-to-line noise of log g (from the median
+    absolute first difference, robust to the mode itself) times 1.25 / sqrt(lines) for a
+    median. The running maximum of a noisy curve rises by about 3 sigma_m over hundreds
+    of lines; 8 sigma_m keeps noise from ending the band.
+    """
+    logg = np.log(np.maximum(g, np.finfo(float).tiny))
+    sigma = 1.4826 * np.median(np.abs(np.diff(logg))) / np.sqrt(2)
+    sigma_m = 1.2533 * sigma / np.sqrt(_GUARD_MEDIAN_LINES)
+    return float(max(GUARD_DROP, 1 - np.exp(-8 * sigma_m)))
+
+
+def select_band(
+    freq_hz: np.ndarray,
+    H: np.ndarray,
+    structure: ModelStructure,
+    coherence: np.ndarray | None = None,
+    H_std: np.ndarray | None = None,
+    fmin: float | None = None,
+    fmax: float | None = None,
+    exclude: list[tuple[float, float]] | tuple = (),
+    min_coherence: float = DEFAULT_MIN_COHERENCE,
+    max_rel_std: float = DEFAULT_MAX_REL_STD,
+    where: str = "FRF",
+) -> Band:
+    """Apply the band rule to one FRF element.
+
+    Parameters
+    ----------
+    freq_hz : ndarray, shape (F,)
+        Lines in Hz.
+    H : ndarray, shape (F,), complex
+    structure : ModelStructure
+    coherence : ndarray, shape (F,), optional
+    H_std : ndarray, shape (F,), optional
+        Lines with ``H_std > max_rel_std |H|`` are not used.
+    fmin, fmax : float, optional
+        Band edges in Hz (default: the rule in the module docstring).
+    exclude : list of (low, high)
+        Intervals in Hz to drop.
+    min_coherence : float
+        Lines with a lower coherence are not used (0 keeps all).
+    max_rel_std : float
+        Lines with a larger relative standard deviation are not used (inf keeps all).
+    where : str
+        Names the data in error messages.
+
+    Returns
+    -------
+    Band
+
+    Raises
+    ------
+    FrfidError
+        A bad band, non-finite H inside it, or fewer lines than parameters.
+
+    Examples
+    --------
+    >>> f = np.logspace(-1, 2, 100)
+    >>> s = 2j * np.pi * f
+    >>> b = select_band(f, 5 / (s * (0.05 * s + 1)), ModelStructure())
+    >>> b.fmax_hz, b.rule
+    (20.0, 'default 20 Hz')
+    """
+    freq_hz = np.asarray(freq_hz, dtype=float)
+    if fmin is not None and (not np.isfinite(fmin) or fmin < 0):
+        raise FrfidError(f"--fmin {fmin}: expected a non-negative frequency in Hz")
+    if fmax is not None and (not np.isfinite(fmax) or fmax <= 0):
+        raise FrfidError(f"--fmax {fmax}: expected a positive frequency in Hz")
+    if fmin is not None and fmax is not None and fmax <= fmin:
+        raise FrfidError(f"--fmin {fmin} --fmax {fmax}: expected fmin < fmax (Hz)")
+    if not 0 <= min_coherence <= 1:
+        raise FrfidError(f"--min-coherence {min_coherence}: expected a value in [0, 1]")
+    finite = np.isfinite(H)
+    valid = finite.copy()
+    if coherence is not None:
+        valid &= np.nan_to_num(np.asarray(coherence, dtype=float), nan=0.0) >= min_coherence
+    if not max_rel_std > 0:
+        raise FrfidError(f"--max-rel-std {max_rel_std}: expected a positive number")
+    if H_std is not None and np.isfinite(max_rel_std):
+        with np.errstate(invalid="ignore"):
+            valid &= np.asarray(H_std, dtype=float) <= max_rel_std * np.abs(H)
+    if not valid.any():
+        raise FrfidError(
+            f"{where}: no line with finite H, coherence >= {min_coherence} and relative"
+            f" H_std <= {max_rel_std} (lower --min-coherence or raise --max-rel-std)"
+        )
+    lo = float(freq_hz[valid][0]) if fmin is None else float(fmin)
+    hi, rule = _default_fmax(freq_hz, H, valid, structure) if fmax is None else (fmax, "user")
+    if fmin is None and lo >= hi:
+        raise FrfidError(
+            f"{where}: no usable line below fmax = {hi:g} Hz (the first is at {lo:g} Hz);"
+            " raise --fmax or lower --min-coherence"
+        )
+    in_band = (freq_hz >= lo) & (freq_hz <= hi)
+    for a, b in exclude:
+        in_band &= ~((freq_hz >= a - 1e-9) & (freq_hz <= b + 1e-9))
+    bad = in_band & ~finite
+    if bad.any():
+        raise FrfidError(
+            f"{where}: /frf/H: {int(bad.sum())} non-finite line(s) in the band, first at"
+            f" {freq_hz[bad][0]:g} Hz; drop them with --exclude or narrow --fmin/--fmax"
+        )
+    mask = in_band & valid
+    p = structure.n_params
+    if mask.sum() < p:
+        raise FrfidError(
+            f"{where}: band {lo:g}-{hi:g} Hz has {int(mask.sum())} usable line(s), fewer than"
+            f" the {p} parameters of order {structure.order}; widen the band or lower --order"
+        )
+    return Band(mask, lo, float(hi), rule, valid)
+
+
+def _default_fmax(
+    freq_hz: np.ndarray, H: np.ndarray, valid: np.ndarray, structure: ModelStructure
+) -> tuple[float, str]:
+    top = float(freq_hz[valid][-1])
+    if not structure.is_joint_model:
+        return top, "highest coherent line"
+    guard = flex_guard(freq_hz, H, valid)
+    candidates = [(DEFAULT_FMAX_HZ, f"default {DEFAULT_FMAX_HZ:g} Hz"),
+                  (top, "highest coherent line")]
+    if guard is not None:
+        candidates.append((guard / GUARD_RATIO, f"flex guard: |H| w^2 drops at {guard:.3g} Hz"))
+    return min(candidates, key=lambda c: c[0])

@@ -1,0 +1,308 @@
+"""Model structures for the transfer-function fit and their parameter mappings.
+
+A structure is
+
+    H(s) = N(s) / (s^k D(s)) * exp(-s T)
+
+with ``N`` of degree ``num_order`` (free coefficients ``n_0 .. n_m``, ascending powers of
+s), ``k`` fixed integrators (poles at the origin, 0..2), ``D`` of degree
+``den_order - k`` normalised to ``D(0) = 1`` (free coefficients ``d_1 .. d_n``) and an
+optional input delay ``T`` in seconds. ``den_order`` counts every pole, the integrators
+included, so the report's joint model K / (s (tau s + 1)) is ``0/2`` with one integrator:
+``n_0 = K`` and ``d_1 = tau``.
+
+The nonlinear refinement works on an unconstrained vector ``theta`` in which the
+denominator is a product of quadratic factors ``1 + a1 s + a2 s^2`` (and one linear
+factor ``1 + c s`` when its degree is odd) with every coefficient ``exp(theta_i) > 0``:
+a polynomial with positive coefficients of degree <= 2 is Hurwitz, so every model this
+parametrisation can express is stable. With ``minimum_phase`` the numerator is
+parametrised the same way times a free gain.
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+
+import numpy as np
+
+from frfid.errors import FrfidError
+
+__all__ = [
+    "JOINT_MODEL",
+    "MAX_ORDER",
+    "Coefficients",
+    "ModelStructure",
+    "coefficients_to_theta",
+    "denormalise",
+    "evaluate",
+    "parse_order",
+    "reflect_unstable",
+    "theta_to_coefficients",
+    "to_descending",
+]
+
+MAX_ORDER = 12
+_ORDER_RE = re.compile(r"^\s*(\d+)\s*/\s*(\d+)\s*$")
+# Smallest factor coefficient relative to the largest one allowed in theta (log of 0 is -inf)
+_TINY = 1e-9
+_THETA_LIMIT = 40.0
+
+
+@dataclass(frozen=True)
+class ModelStructure:
+    """Which transfer function to fit.
+
+    Attributes
+    ----------
+    num_order : int
+        Degree m of the numerator N(s).
+    den_order : int
+        Total number of poles, the fixed integrators included.
+    integrators : int
+        Number k of fixed poles at the origin (0..2).
+    delay : bool
+        Fit an input delay T >= 0 (s) as well.
+    minimum_phase : bool
+        Constrain the zeros to the closed left half plane.
+
+    Examples
+    --------
+    >>> ModelStructure(0, 2, 1).is_joint_model
+    True
+    >>> ModelStructure(2, 4, 1).n_params
+    6
+    """
+
+    num_order: int = 0
+    den_order: int = 2
+    integrators: int = 1
+    delay: bool = False
+    minimum_phase: bool = False
+
+    def __post_init__(self) -> None:
+        m, n, k = self.num_order, self.den_order, self.integrators
+        if not 0 <= k <= 2:
+            raise FrfidError(f"--integrators: expected 0, 1 or 2, got {k}")
+        if n < 1 or n > MAX_ORDER:
+            raise FrfidError(f"--order: expected 1 <= DEN <= {MAX_ORDER}, got DEN = {n}")
+        if m < 0 or m > n:
+            raise FrfidError(f"--order {m}/{n}: expected 0 <= NUM <= DEN (a proper model)")
+        if k > n:
+            raise FrfidError(f"--order {m}/{n}: DEN must count the {k} fixed integrator(s)")
+
+    @property
+    def n_free_den(self) -> int:
+        """Degree of D(s): the poles that are fitted (den_order - integrators)."""
+        return self.den_order - self.integrators
+
+    @property
+    def n_params(self) -> int:
+        """Number of real parameters p: (m + 1) numerator, n denominator, the delay."""
+        return self.num_order + 1 + self.n_free_den + int(self.delay)
+
+    @property
+    def is_joint_model(self) -> bool:
+        """True for the report's model K / (s (tau s + 1)): 0/2, one integrator (a fitted
+        delay may multiply it)."""
+        return (self.num_order, self.den_order, self.integrators) == (0, 2, 1)
+
+    @property
+    def order(self) -> str:
+        """``"NUM/DEN"``."""
+        return f"{self.num_order}/{self.den_order}"
+
+    @property
+    def form(self) -> str:
+        """The model's formula as text (stored as the ``form`` attribute)."""
+        if self.is_joint_model:
+            return "K/(s*(tau*s+1))" + ("*exp(-s*T)" if self.delay else "")
+        k = self.integrators
+        sk = "" if k == 0 else "s*" if k == 1 else f"s^{k}*"
+        text = f"N(s)/({sk}D(s)), deg N = {self.num_order}, deg D = {self.n_free_den}, D(0) = 1"
+        return text + (", times exp(-s*T)" if self.delay else "")
+
+
+JOINT_MODEL = ModelStructure()
+
+
+def parse_order(text: str) -> tuple[int, int]:
+    """Parse ``"NUM/DEN"`` into two integers.
+
+    Examples
+    --------
+    >>> parse_order("2/4")
+    (2, 4)
+    """
+    match = _ORDER_RE.match(text)
+    if not match:
+        raise FrfidError(f"--order {text!r}: expected NUM/DEN with two integers, e.g. 0/2 or 2/4")
+    return int(match.group(1)), int(match.group(2))
+
+
+@dataclass
+class Coefficients:
+    """A model's coefficients (in whatever frequency scaling the caller uses).
+
+    Attributes
+    ----------
+    num : ndarray, shape (m + 1,)
+        n_0 .. n_m, ascending powers of s.
+    den : ndarray, shape (n + 1,)
+        1, d_1 .. d_n, ascending powers of s (den[0] is always 1).
+    delay : float
+        T in the caller's time unit (0 without a delay).
+    """
+
+    num: np.ndarray
+    den: np.ndarray
+    delay: float = 0.0
+
+    def __post_init__(self) -> None:
+        self.num = np.asarray(self.num, dtype=float)
+        self.den = np.asarray(self.den, dtype=float)
+        self.delay = float(self.delay)
+
+    def vector(self, structure: ModelStructure) -> np.ndarray:
+        """The free parameters [n_0..n_m, d_1..d_n, (T)], shape (p,)."""
+        parts = [self.num, self.den[1:]]
+        if structure.delay:
+            parts.append(np.array([self.delay]))
+        return np.concatenate(parts)
+
+    @classmethod
+    def from_vector(cls, x: np.ndarray, structure: ModelStructure) -> Coefficients:
+        """Inverse of :meth:`vector`."""
+        m1 = structure.num_order + 1
+        n = structure.n_free_den
+        num = np.asarray(x[:m1], dtype=float)
+        den = np.concatenate([[1.0], x[m1 : m1 + n]])
+        delay = float(x[m1 + n]) if structure.delay else 0.0
+        return cls(num, den, delay)
+
+
+def evaluate(coef: Coefficients, integrators: int, s: np.ndarray) -> np.ndarray:
+    """Evaluate N(s) / (s^k D(s)) exp(-s T) at the complex points s, shape (F,)."""
+    num = np.polynomial.polynomial.polyval(s, coef.num)
+    den = np.polynomial.polynomial.polyval(s, coef.den) * s**integrators
+    return num / den * np.exp(-s * coef.delay)
+
+
+def denormalise(coef: Coefficients, integrators: int, w0: float, h0: float) -> Coefficients:
+    """Map coefficients fitted in s' = s / w0 to data H / h0 back to s in rad/s and H.
+
+    ``n_i = h0 w0^(k - i) n'_i``, ``d_j = d'_j / w0^j``, ``T = T' / w0``.
+    """
+    i = np.arange(coef.num.size)
+    j = np.arange(coef.den.size)
+    num = h0 * w0 ** (integrators - i) * coef.num
+    den = coef.den / w0**j
+    return Coefficients(num, den, coef.delay / w0)
+
+
+def to_descending(coef: Coefficients, integrators: int) -> tuple[np.ndarray, np.ndarray]:
+    """num, den in descending powers of s (the python-control order), den with s^k."""
+    num = np.asarray(coef.num, dtype=float)[::-1].copy()
+    den = np.concatenate([np.asarray(coef.den, dtype=float)[::-1], np.zeros(integrators)])
+    return num, den
+
+
+def reflect_unstable(poly_asc: np.ndarray) -> np.ndarray:
+    """Mirror the right-half-plane roots of a polynomial (p(0) = 1) into the left half.
+
+    The magnitude |p(j w)| is unchanged by the reflection, so a Sanathanan-Koerner weight
+    built from it is too. Returns the ascending coefficients, constant term 1.
+    """
+    if poly_asc.size <= 1:
+        return poly_asc.copy()
+    roots = np.polynomial.polynomial.polyroots(poly_asc)
+    roots = np.where(roots.real > 0, -roots.conj(), roots)
+    return _poly_from_roots_unit_dc(roots)
+
+
+def _poly_from_roots_unit_dc(roots: np.ndarray) -> np.ndarray:
+    """Ascending coefficients of prod(1 - s / r), real."""
+    poly = np.array([1.0 + 0j])
+    for r in roots:
+        poly = np.polynomial.polynomial.polymul(poly, [1.0, -1.0 / r])
+    return poly.real
+
+
+def _stable_factors(roots: np.ndarray) -> list[np.ndarray]:
+    """Group left-half-plane roots into real factors 1 + a1 s (+ a2 s^2), ascending."""
+    roots = np.where(roots.real > 0, -roots.conj(), roots)
+    cplx = sorted((r for r in roots if r.imag > 1e-12 * max(1.0, abs(r))), key=abs)
+    real = sorted((r.real for r in roots if abs(r.imag) <= 1e-12 * max(1.0, abs(r))), key=abs)
+    factors: list[np.ndarray] = []
+    for r in cplx:
+        a2 = 1.0 / abs(r) ** 2
+        factors.append(np.array([1.0, -2.0 * r.real * a2, a2]))
+    while len(real) >= 2:
+        r1, r2 = real.pop(0), real.pop(0)
+        factors.append(np.array([1.0, -(1 / r1 + 1 / r2), 1 / (r1 * r2)]))
+    if real:
+        factors.append(np.array([1.0, -1.0 / real[0]]))
+    return factors
+
+
+def _factor_theta(poly_asc: np.ndarray) -> np.ndarray:
+    """theta (logs of the factor coefficients) of a polynomial with p(0) = 1."""
+    degree = poly_asc.size - 1
+    if degree == 0:
+        return np.empty(0)
+    poly_asc = np.array(poly_asc, dtype=float)
+    floor = 1e-14 * np.max(np.abs(poly_asc))
+    if abs(poly_asc[-1]) < floor:  # keep the degree: a vanishing top coefficient is a far pole
+        poly_asc[-1] = floor
+    roots = np.polynomial.polynomial.polyroots(poly_asc)
+    theta = []
+    for fac in _stable_factors(roots):
+        scale = np.max(np.abs(fac[1:]))
+        theta.extend(np.log(np.maximum(fac[1:], _TINY * scale)))
+    return np.array(theta)
+
+
+def _theta_poly(theta: np.ndarray, degree: int) -> np.ndarray:
+    """Ascending coefficients of the product of the factors theta describes."""
+    # Clipped: normalised coefficients are O(1); exp(+-40) keeps a wandering optimiser finite
+    coef = np.exp(np.clip(np.asarray(theta, dtype=float), -_THETA_LIMIT, _THETA_LIMIT))
+    poly = np.array([1.0])
+    i = 0
+    for _ in range(degree // 2):
+        poly = np.polynomial.polynomial.polymul(poly, [1.0, coef[i], coef[i + 1]])
+        i += 2
+    if degree % 2:
+        poly = np.polynomial.polynomial.polymul(poly, [1.0, coef[i]])
+    return poly
+
+
+def coefficients_to_theta(coef: Coefficients, structure: ModelStructure) -> np.ndarray:
+    """Map coefficients to the stable parametrisation (unstable roots are reflected).
+
+    Layout: numerator (free coefficients, or ``[gain, factor logs]`` with
+    ``minimum_phase``), denominator factor logs, then ``sqrt(T)`` with a delay.
+    """
+    if structure.minimum_phase:
+        gain = coef.num[0]
+        if gain == 0:
+            gain = 1e-12
+        num_part = np.concatenate([[gain], _factor_theta(coef.num / gain)])
+    else:
+        num_part = np.asarray(coef.num, dtype=float)
+    parts = [num_part, _factor_theta(coef.den)]
+    if structure.delay:
+        parts.append(np.array([np.sqrt(max(coef.delay, 0.0))]))
+    return np.concatenate(parts)
+
+
+def theta_to_coefficients(theta: np.ndarray, structure: ModelStructure) -> Coefficients:
+    """Inverse of :func:`coefficients_to_theta` (always a stable model, T >= 0)."""
+    m1 = structure.num_order + 1
+    n = structure.n_free_den
+    if structure.minimum_phase:
+        num = theta[0] * _theta_poly(theta[1:m1], structure.num_order)
+    else:
+        num = np.asarray(theta[:m1], dtype=float)
+    den = _theta_poly(theta[m1 : m1 + n], n)
+    delay = float(theta[m1 + n] ** 2) if structure.delay else 0.0
+    return Coefficients(num, den, delay)
