@@ -51,6 +51,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from scipy import fft as sp_fft
 from scipy import signal
 
 from frfid.errors import FrfidError
@@ -355,7 +356,8 @@ def cross_spectra(
 def _segment_products(segs: np.ndarray, win: np.ndarray, detrend: str) -> np.ndarray:
     """Sum over segments of X X^H per line, (n_exp, F, C, C), for segments (n_exp, C, K, M)."""
     nperseg = win.size
-    X = np.fft.rfft(segs * win, axis=-1)  # (n_exp, C, K, F)
+    # scipy.fft with workers=-1 spreads the transforms over all cores (numpy's is serial).
+    X = sp_fft.rfft(segs * win, axis=-1, workers=-1)  # (n_exp, C, K, F)
     if detrend != "none":
         # Detrend in the frequency domain (the FFT is linear): subtracting the segment's
         # mean m and slope b (least squares) before windowing equals subtracting

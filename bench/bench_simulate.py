@@ -1,0 +1,123 @@
+"""Benchmark of ``frfid simulate``: the report scenario in both environments.
+
+Prints, measured in this run:
+
+- the wall time of :func:`frfid.simulate.run_scenario` for the report scenario in each
+  environment and both together (everything: trajectory, inverse kinematics, the
+  time-stepping kernel), and the ratio to real time (issue 5 target: at least 200x for
+  both environments together); the kernel's own ratio from the run's diagnostics;
+- the baseline: python-control's ``input_output_response`` on the slave loop alone, i.e.
+  the three slave joints' fitted plants (zero-order-hold discretised at the control rate)
+  in closed loop with the same tuned controllers (discretised at the same rate, Tustin),
+  tracking the same slave joint set points (the slave's inverse kinematics of the master
+  pose of the impedance run). The baseline is linear, without the master, the
+  environment, friction or the Bogacki-Shampine substeps, so it does less work than
+  frfid: the speed ratio printed is a lower bound of the like-for-like ratio.
+- the pure-numpy (no numba) path of the engine on a 2 s slice, to show what the
+  compiled kernel buys.
+
+Models: data/master.h5 and data/slave.h5 when both exist (their /fit and /tune), else
+the robot files' second-order parts with the engine's analytic controllers (printed).
+Run: ``python bench/run.py simulate`` or ``python bench/bench_simulate.py``.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import control
+import numpy as np
+
+from frfid.kinematics import kinematics_for
+from frfid.robots import load_robot
+from frfid.simulate import load_scenario, models_from_robots, run_scenario
+from frfid.simulate.inputs import read_stored_inputs
+
+RATE_HZ = 1000.0
+TARGET_RATIO = 200.0
+
+
+def _inputs():  # noqa: ANN202
+    m, s = Path("data/master.h5"), Path("data/slave.h5")
+    if m.exists() and s.exists():
+        inputs = read_stored_inputs(m, s)
+        return inputs.master, inputs.slave, inputs.models, f"{m}, {s}"
+    master, slave = load_robot("master"), load_robot("slave")
+    return master, slave, models_from_robots(master, slave), "robot files (no data/*.h5)"
+
+
+def _best_of(n: int, fn):  # noqa: ANN001, ANN202
+    """Best wall time of n calls, with the output of that best call."""
+    best, out = np.inf, None
+    for _ in range(n):
+        t0 = time.perf_counter()
+        value = fn()
+        wall = time.perf_counter() - t0
+        if wall < best:
+            best, out = wall, value
+    return best, out
+
+
+def slave_loop_baseline(slave, models, pose: np.ndarray, t: np.ndarray) -> tuple[float, float]:  # noqa: ANN001
+    """Wall time of python-control's input_output_response on the slave loop, and the
+    RMS tracking error (rad) it gives (a sanity figure: the loop does track)."""
+    dt = 1.0 / RATE_HZ
+    q_ref = kinematics_for(slave).inverse(pose)
+    loops = []
+    for (pn, pd), (cn, cd) in zip(models.slave_fit, models.slave_controllers, strict=True):
+        plant = control.c2d(control.tf(pn, pd), dt, method="zoh")
+        ctrl = control.c2d(control.tf(cn, cd), dt, method="tustin")
+        loops.append(control.ss(control.feedback(ctrl * plant, 1)))
+    system = control.append(*loops)
+    # start at rest on the first set point: subtract it and add it back (linear loop)
+    u = (q_ref - q_ref[0]).T
+    t0 = time.perf_counter()
+    resp = control.input_output_response(system, t, u)
+    wall = time.perf_counter() - t0
+    err = resp.outputs + q_ref[0][:, None] - q_ref.T
+    return wall, float(np.sqrt(np.mean(err**2)))
+
+
+def main() -> None:
+    master, slave, models, source = _inputs()
+    scenario = load_scenario("report")
+    duration = scenario.duration_s
+    print(f"models: {source}; scenario report: {duration:g} s simulated at {RATE_HZ:g} Hz")
+    for env in ("impedance", "holonomic"):  # compile (or load the numba cache) first
+        run_scenario(scenario, master, slave, models, env, rate_hz=RATE_HZ, duration_s=0.05)
+    walls = {}
+    runs = {}
+    for env in ("impedance", "holonomic"):
+        walls[env], runs[env] = _best_of(3, lambda env=env: run_scenario(
+            scenario, master, slave, models, env, rate_hz=RATE_HZ))
+        kernel = runs[env].diagnostics.get("realtime_factor")
+        print(f"frfid {env:9s}: {walls[env]:.3f} s wall, {duration / walls[env]:.0f}x real time"
+              + (f" (time-stepping kernel alone: {kernel:.0f}x)" if kernel else ""))
+    total = sum(walls.values())
+    ratio = 2 * duration / total
+    verdict = "meets" if ratio >= TARGET_RATIO else "MISSES"
+    print(f"frfid both environments: {total:.3f} s for {2 * duration:g} s simulated: "
+          f"{ratio:.0f}x real time ({verdict} the {TARGET_RATIO:g}x target)")
+
+    imp = runs["impedance"]
+    base_wall, base_rms = slave_loop_baseline(slave, models, imp.master_pose, imp.t)
+    per_env = total / 2
+    print(f"python-control input_output_response, slave loop only ({duration:g} s): "
+          f"{base_wall:.3f} s wall, {duration / base_wall:.0f}x real time "
+          f"(tracking RMS {base_rms:.2e} rad)")
+    print(f"ratio: frfid full teleoperation loop is {base_wall / per_env:.1f}x faster than "
+          "python-control on the slave loop alone (per environment)")
+
+    t_slice = 2.0
+    w_py, _ = _best_of(1, lambda: run_scenario(
+        scenario, master, slave, models, "holonomic", rate_hz=RATE_HZ, duration_s=t_slice,
+        use_numba=False))
+    w_nb, _ = _best_of(3, lambda: run_scenario(
+        scenario, master, slave, models, "holonomic", rate_hz=RATE_HZ, duration_s=t_slice))
+    print(f"engine without numba ({t_slice:g} s slice, holonomic): {w_py:.3f} s wall, "
+          f"{t_slice / w_py:.1f}x real time; numba is {w_py / w_nb:.0f}x faster")
+
+
+if __name__ == "__main__":
+    main()

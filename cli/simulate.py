@@ -1,0 +1,282 @@
+"""CLI for the simulate stage: ``frfid simulate`` and ``frfid pipeline``.
+
+Parsing and printing only; the work is :func:`frfid.pipeline.run_simulate` and
+:func:`frfid.pipeline.run_pipeline`.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+from rich.table import Table
+
+from frfid_cli.common import console, err_console, print_json, progress_bar, user_errors
+
+__all__ = ["register"]
+
+_ERROR_ROWS = ["e_x", "e_y", "e_pos", "e_phi", "e_F", "e_ox", "e_oy", "e_opos", "e_ophi", "e_Fo"]
+_ERROR_LEGEND = (
+    "master-slave: e_x = x_m - x_s, e_y = y_m - y_s, e_pos = |(e_x, e_y)|, "
+    "e_phi = phi_m - phi_s, e_F = F_m - F_s; operator: e_o* = desired - master, "
+    "e_Fo = F_d - F_m"
+)
+_LABELS = {
+    "max_position_error_m": "max |e_pos|",
+    "max_position_error_outside_m": "max |e_pos| outside windows",
+    "max_orientation_error_rad": "max |e_phi|",
+    "max_force_error_n": "max |e_F|",
+    "max_force_error_outside_n": "max |e_F| outside windows",
+    "position_error_pct": "max |e_pos| / trajectory",
+    "force_error_pct_outside": "max |e_F| outside / peak F_d",
+    "operator_position_error_pct": "operator max |e_opos| / traj.",
+    "operator_force_error_pct": "operator max |e_Fo| / peak F_d",
+    "one_contact_per_touch": "one contact per touch",
+    "within_boundary_layer": "penetration within boundary layer",
+}
+_PROVENANCE = {"report": "printed", "reconstructed": "reconstr."}
+
+
+def _clean(value: Any) -> Any:
+    """NaN/inf -> None so that --json prints strict JSON."""
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if isinstance(value, dict):
+        return {k: _clean(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_clean(v) for v in value]
+    return value
+
+
+def _fmt(value: Any, unit: str) -> str:
+    if value is None:
+        return "-"
+    if isinstance(value, bool):
+        return "yes" if value else "NO"
+    if isinstance(value, float) and not math.isfinite(value):
+        return "n/a"
+    if unit == "m":
+        return f"{1e3 * value:.3g} mm"
+    if unit == "rad":
+        return f"{1e3 * value:.3g} mrad"
+    if unit == "%":
+        return f"{value:.3g} %"
+    if unit == "N":
+        return f"{value:.3g} N"
+    return f"{value:.3g}" if isinstance(value, float) else str(value)
+
+
+def _print_simulation(sim: dict[str, Any]) -> None:
+    src = sim["inputs"]
+    console.print(
+        f"models: master fit {src['master_fit']}; slave fit {src['slave_fit']}; "
+        f"slave controllers {src['slave_controllers']}; plant {sim['settings']['plant']}",
+        highlight=False, markup=False,
+    )
+    for env in sim["environments"]:
+        m = sim["metrics"][env]
+        timing = sim["timing"][env]
+        table = Table(
+            title=(
+                f"{env}: errors over {sim['duration_s']:g} s; 'outside' leaves out "
+                f"+-{m['window_s']:g} s around {len(m['transitions_s'])} touch/release times"
+            ),
+            title_justify="left",
+        )
+        table.add_column("error")
+        for col in ("max", "rms", "max outside", "rms outside"):
+            table.add_column(col, justify="right")
+        for key in _ERROR_ROWS:
+            e = m["errors"][key]
+            table.add_row(key, *(_fmt(e[c], e["unit"]) for c in
+                                 ("max", "rms", "max_outside", "rms_outside")))
+        console.print(table)
+        pen, cv, cpt = m["penetration_m"], m["constraint_violation_m"], m["contacts_per_touch"]
+        lines = [
+            f"penetration: master {_fmt(pen['master'], 'm')}, slave {_fmt(pen['slave'], 'm')}"
+            + (f"; max |y - y_e| in contact: master {_fmt(cv['master'], 'm')}, "
+               f"slave {_fmt(cv['slave'], 'm')}" if env == "holonomic" else ""),
+            f"contacts per commanded touch: master {cpt['master']}, slave {cpt['slave']}",
+            f"simulated in {timing['wall_s']:.2f} s ({timing['realtime_ratio']:.0f}x real time)",
+        ]
+        for line in lines:
+            console.print("  " + line, highlight=False, markup=False)
+    console.print("  " + _ERROR_LEGEND, highlight=False, markup=False)
+    for env in sim["environments"]:
+        table = Table(title=f"{env}: frfid beside the report (its section 4) and the targets",
+                      title_justify="left")
+        for col in ("figure", "frfid", "report", "digits", "target", "met"):
+            table.add_column(col, justify="right" if col in ("frfid", "report", "target")
+                             else "left")
+        for row in (r for r in sim["comparison"] if r["environment"] == env):
+            unit = row["unit"]
+            target = row["target"]
+            tgt = "-" if target is None else (
+                ("<= " if row["target_kind"] == "max" else "") + _fmt(target, unit)
+            )
+            met = {True: "yes", False: "NO", None: "-"}[row["meets_target"]]
+            table.add_row(_LABELS.get(row["metric"], row["metric"]), _fmt(row["frfid"], unit),
+                          _fmt(row["report"], unit), _PROVENANCE.get(row["provenance"], ""),
+                          tgt, met)
+        console.print(table)
+    console.print(
+        "  digits: 'printed' as in the report's text; 'reconstr.' where the text lost its "
+        "0s and 1s (data/report_results.toml quotes the text and the other readings)",
+        highlight=False, markup=False,
+    )
+    files = sim["files"]
+    console.print(f"results: {files['results']}", highlight=False, markup=False)
+    if files["plots"]:
+        console.print(
+            f"plots: {len(files['plots'])} PNG in {Path(files['plots'][0]).parent}",
+            highlight=False, markup=False,
+        )
+
+
+def _say(enabled: bool):  # noqa: ANN202
+    def say(text: str) -> None:
+        if enabled:
+            err_console.print(f"frfid: {text}", markup=False, highlight=False)
+
+    return say
+
+
+def register(app: typer.Typer) -> None:
+    """Add ``simulate`` and ``pipeline`` to the application."""
+
+    @app.command("simulate")
+    def simulate(
+        scenario: Annotated[str, typer.Option(
+            help="Scenario: a built-in name (report) or a scenario .toml file.")] = "report",
+        environment: Annotated[str, typer.Option(
+            help="Virtual environment: impedance, holonomic or both.")] = "both",
+        plant: Annotated[str, typer.Option(
+            help="Robots simulated: 'true' (the robot files' rigs: flexible modes, "
+            "coupling, friction, quantisation) or 'fitted' (the fitted models, as the "
+            "report did).")] = "true",
+        rate: Annotated[float, typer.Option(
+            help="Control rate of the discrete controllers, Hz.")] = 1000.0,
+        seed: Annotated[int, typer.Option(
+            help="Seed of the sensor noise (and of any measurement made first).")] = 0,
+        out: Annotated[Path | None, typer.Option(
+            help="Results file (HDF5); default results/<scenario>.h5. An existing file is "
+            "replaced (and you are told).")] = None,
+        plot: Annotated[Path | None, typer.Option(
+            help="Folder for the PNG figures; default results/<scenario>_plots next to "
+            "the results file.")] = None,
+        no_plot: Annotated[bool, typer.Option(
+            "--no-plot", help="Do not write the figures.")] = False,
+        master: Annotated[Path, typer.Option(
+            help="The master's frfid file with /fit (measured and fitted first if "
+            "missing).")] = Path("data/master.h5"),
+        slave: Annotated[Path, typer.Option(
+            help="The slave's frfid file with /fit and /tune (measured, fitted and tuned "
+            "first if missing).")] = Path("data/slave.h5"),
+        bandwidth: Annotated[float, typer.Option(
+            help="Crossover for tuning the slave, Hz, used only when --slave has no "
+            "/tune.")] = 4.0,
+        duration: Annotated[float, typer.Option(
+            help="Measurement length per joint, s, used only when a file is "
+            "missing.")] = 100.0,
+        window: Annotated[float, typer.Option(
+            help="Half-width of the windows around touch and release that the "
+            "'outside' metrics leave out, s.")] = 0.2,
+        json: Annotated[bool, typer.Option(
+            "--json", help="Print the report as JSON on stdout (no table, no bar).")] = False,
+    ) -> None:
+        """Simulate bilateral teleoperation with both virtual environments.
+
+        Prints the transparency metrics (master-slave and operator errors,
+        max and RMS, whole run and outside the touch/release windows;
+        penetration; contacts per touch) beside the report's figures, and
+        writes the results file and the report's plots.
+        """
+        from frfid.pipeline import run_simulate
+
+        with user_errors(), progress_bar("simulate", enabled=not json) as update:
+            sim = run_simulate(
+                scenario, environment, plant=plant, rate_hz=rate, seed=seed, out=out,
+                plot_dir=plot, plots=not no_plot, master_path=master, slave_path=slave,
+                bandwidth_hz=bandwidth, duration_s=duration, window_s=window,
+                message=_say(not json), progress=update,
+            )
+        if json:
+            print_json(_clean(sim))
+        else:
+            _print_simulation(sim)
+
+    @app.command("pipeline")
+    def pipeline(
+        bandwidth: Annotated[float, typer.Option(
+            help="Crossover of the slave's position loops, Hz.")] = 4.0,
+        duration: Annotated[float, typer.Option(
+            help="Measurement length per joint experiment, s (sampled at 4 kHz).")] = 100.0,
+        seed: Annotated[int, typer.Option(
+            help="Seed: master measured with SEED, slave with SEED+1, simulation with "
+            "SEED.")] = 0,
+        data: Annotated[Path, typer.Option(
+            help="Folder for master.h5 and slave.h5.")] = Path("data"),
+        scenario: Annotated[str, typer.Option(
+            help="Scenario: a built-in name (report) or a scenario .toml file.")] = "report",
+        out: Annotated[Path | None, typer.Option(
+            help="Results file; default results/<scenario>.h5 (replaced if it "
+            "exists).")] = None,
+        plot: Annotated[Path | None, typer.Option(
+            help="Folder for the PNG figures; default next to the results.")] = None,
+        no_plot: Annotated[bool, typer.Option(
+            "--no-plot", help="Do not write the figures.")] = False,
+        force: Annotated[bool, typer.Option(
+            "--force", help="Replace existing data/master.h5 and data/slave.h5.")] = False,
+        json: Annotated[bool, typer.Option(
+            "--json", help="Print the report as JSON on stdout.")] = False,
+    ) -> None:
+        """Run the whole chain: measure, fit, tune, simulate; print one report.
+
+        Measures the built-in master and slave on the simulated rig
+        (data/master.h5, data/slave.h5), fits their joint models, tunes the
+        slave's controllers at --bandwidth and simulates the scenario with
+        the impedance and the holonomic environments.
+        """
+        from frfid.pipeline import run_pipeline
+
+        with user_errors(), progress_bar("pipeline", enabled=not json) as update:
+            report = run_pipeline(
+                data_dir=data, bandwidth_hz=bandwidth, duration_s=duration, seed=seed,
+                scenario=scenario, out=out, plot_dir=plot, plots=not no_plot, force=force,
+                message=_say(not json), progress=update,
+            )
+        if json:
+            print_json(_clean(report))
+            return
+        _print_stages(report)
+        _print_simulation(report["simulate"])
+        t = report["timing_s"]
+        console.print(
+            "time: " + ", ".join(f"{k} {v:.1f} s" for k, v in t.items()), highlight=False
+        )
+
+
+def _print_stages(report: dict[str, Any]) -> None:
+    table = Table(
+        title="fitted K/(s(tau s+1)) (K rad/(N m s), tau s, ARE = fit error) and the "
+        "slave's tuned loops (crossover fc, phase margin, peak of |S|)",
+        title_justify="left",
+    )
+    for col in ("robot", "joint", "K", "tau", "ARE", "fc", "PM", "|S| peak"):
+        table.add_column(col, justify="left" if col in ("robot", "joint") else "right")
+
+    def num(value: Any, fmt: str, unit: str = "") -> str:
+        return "-" if value is None else f"{value:{fmt}}{unit}"
+
+    for robot in ("master", "slave"):
+        for row in report["fit"][robot]:
+            tune = (report["tune"].get(row["joint"]) if robot == "slave" else None) or {}
+            table.add_row(
+                robot, row["joint"], num(row.get("K"), ".4g"), num(row.get("tau"), ".4g"),
+                num(row.get("are"), ".3g"), num(tune.get("crossover_hz"), ".3g", " Hz"),
+                num(tune.get("phase_margin_deg"), ".3g", " deg"),
+                num(tune.get("modulus_margin_db"), ".3g", " dB"),
+            )
+    console.print(table)

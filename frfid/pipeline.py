@@ -1,0 +1,365 @@
+"""The whole chain as library calls: measure -> fit -> tune -> simulate, one report.
+
+:func:`run_simulate` is what ``frfid simulate`` does: gather the models
+(:func:`frfid.simulate.inputs.gather_inputs`, making missing files first), simulate the
+scenario in the chosen environments, compute the transparency metrics, write
+``results/<scenario>.h5`` and the figures, and return one report dict.
+
+:func:`run_pipeline` is ``frfid pipeline``: measure both built-in robots afresh, fit both,
+tune the slave at ``bandwidth_hz``, then :func:`run_simulate` in both environments. Its
+report holds each stage's summary and the simulation's metrics beside the report's
+published figures.
+
+Everything here is orchestration; the numerics live in the stage subpackages.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+from frfid.errors import FrfidError
+from frfid.simulate.inputs import (
+    DEFAULT_MASTER_FILE,
+    DEFAULT_SLAVE_FILE,
+    SimInputs,
+    fit_file,
+    gather_inputs,
+    measure_robot,
+    stage_summaries,
+    tune_file,
+)
+from frfid.simulate.metrics import (
+    DEFAULT_WINDOW_S,
+    comparison_rows,
+    compute_metrics,
+    load_report_results,
+)
+from frfid.simulate.store import ENVIRONMENTS, write_results
+
+__all__ = ["default_results_path", "parse_environments", "run_pipeline", "run_simulate"]
+
+Message = Callable[[str], None]
+Progress = Callable[[float], None]
+
+
+def parse_environments(choice: str | Sequence[str]) -> tuple[str, ...]:
+    """``"impedance"``, ``"holonomic"`` or ``"both"`` (or a sequence) as a tuple of names.
+
+    Examples
+    --------
+    >>> parse_environments("both")
+    ('impedance', 'holonomic')
+    """
+    if isinstance(choice, str):
+        names = ENVIRONMENTS if choice == "both" else (choice,)
+    else:
+        names = tuple(choice)
+    for name in names:
+        if name not in ENVIRONMENTS:
+            raise FrfidError(
+                f"--environment {name}: expected impedance, holonomic or both"
+            )
+    return tuple(names)
+
+
+def default_results_path(scenario_name: str) -> Path:
+    """``results/<scenario>.h5``.
+
+    Examples
+    --------
+    >>> str(default_results_path("report"))
+    'results/report.h5'
+    """
+    return Path("results") / f"{scenario_name}.h5"
+
+
+def _stage(progress: Progress | None, lo: float, hi: float) -> Progress:
+    tick = progress or (lambda fraction: None)
+    return lambda fraction: tick(lo + (hi - lo) * min(max(fraction, 0.0), 1.0))
+
+
+def simulate_environments(
+    inputs: SimInputs,
+    scenario: Any,
+    environments: Sequence[str],
+    *,
+    plant: str = "true",
+    rate_hz: float = 1000.0,
+    seed: int = 0,
+    window_s: float = DEFAULT_WINDOW_S,
+    use_numba: bool = True,
+    progress: Progress | None = None,
+) -> tuple[dict[str, Any], dict[str, dict[str, Any]], dict[str, float]]:
+    """Run the scenario in each environment and compute its metrics.
+
+    Parameters
+    ----------
+    inputs : SimInputs
+    scenario : frfid.simulate.Scenario
+    environments : sequence of {"impedance", "holonomic"}
+    plant : {"true", "fitted"}
+    rate_hz : float
+        Control rate, Hz.
+    seed : int
+    window_s : float
+        Half-width of the touch/release windows of the metrics, s.
+    use_numba : bool
+        Compiled kernel (default) or the pure-numpy path of the engine.
+    progress : callable, optional
+
+    Returns
+    -------
+    runs : dict
+        ``{environment: SimResult}``.
+    metrics : dict
+        ``{environment: compute_metrics(...)}``.
+    wall_s : dict
+        Wall time of each simulation, s.
+
+    Examples
+    --------
+    >>> from frfid.simulate import load_scenario
+    >>> from frfid.simulate.inputs import read_stored_inputs
+    >>> inputs = read_stored_inputs("data/master.h5", "data/slave.h5")  # doctest: +SKIP
+    >>> runs, metrics, wall = simulate_environments(
+    ...     inputs, load_scenario("report"), ["holonomic"])  # doctest: +SKIP
+    """
+    from frfid.simulate import run_scenario
+
+    runs: dict[str, Any] = {}
+    metrics: dict[str, dict[str, Any]] = {}
+    wall: dict[str, float] = {}
+    for i, env in enumerate(environments):
+        sub = _stage(progress, i / len(environments), (i + 1) / len(environments))
+        t0 = time.perf_counter()
+        run = run_scenario(
+            scenario, inputs.master, inputs.slave, inputs.models, env, plant=plant,
+            rate_hz=rate_hz, seed=seed, progress=sub, use_numba=use_numba,
+        )
+        wall[env] = time.perf_counter() - t0
+        runs[env] = run
+        metrics[env] = compute_metrics(
+            run, surface_y_m=scenario.surface_y_m, window_s=window_s,
+            boundary_layer_m=scenario.holonomic.boundary_layer_m if env == "holonomic" else None,
+        )
+        sub(1.0)
+    return runs, metrics, wall
+
+
+def run_simulate(
+    scenario: str | Path = "report",
+    environments: str | Sequence[str] = "both",
+    *,
+    plant: str = "true",
+    rate_hz: float = 1000.0,
+    seed: int = 0,
+    out: str | Path | None = None,
+    plot_dir: str | Path | None = None,
+    plots: bool = True,
+    master_path: str | Path = DEFAULT_MASTER_FILE,
+    slave_path: str | Path = DEFAULT_SLAVE_FILE,
+    bandwidth_hz: float = 4.0,
+    duration_s: float = 100.0,
+    window_s: float = DEFAULT_WINDOW_S,
+    use_numba: bool = True,
+    message: Message | None = None,
+    progress: Progress | None = None,
+) -> dict[str, Any]:
+    """``frfid simulate``: models -> simulation(s) -> metrics, results file and figures.
+
+    Parameters
+    ----------
+    scenario : str or Path
+        Built-in scenario name or a scenario TOML file.
+    environments : {"impedance", "holonomic", "both"} or sequence
+    plant : {"true", "fitted"}
+        The built-in "true" robots (default) or the fitted models as plants.
+    rate_hz : float
+        Control rate, Hz.
+    seed : int
+        Seed of the simulation's noise (and of any measurement made first).
+    out : str or Path, optional
+        Results file; default ``results/<scenario>.h5``. Replaced if it exists.
+    plot_dir : str or Path, optional
+        Folder of the PNG figures; default ``<out without .h5>_plots`` next to the results.
+    plots : bool
+        Write the figures.
+    master_path, slave_path : str or Path
+        The models' files (made first when missing, see :func:`gather_inputs`).
+    bandwidth_hz, duration_s : float
+        Tuning crossover (Hz) and measurement length (s) used only when files are missing.
+    window_s : float
+        Half-width of the touch/release windows, s.
+    use_numba : bool
+    message : callable, optional
+        ``message(text)`` for files made or replaced.
+    progress : callable, optional
+        ``progress(fraction)``.
+
+    Returns
+    -------
+    dict
+        ``scenario``, ``duration_s``, ``environments``, ``settings``, ``inputs``
+        (sources), ``made``, ``metrics`` (per environment), ``comparison`` (rows beside
+        the report's figures), ``timing`` (wall s and ratio to real time per environment),
+        ``files`` (results, plots), ``replaced``.
+
+    Examples
+    --------
+    >>> sim = run_simulate("report", "impedance", plots=False)  # doctest: +SKIP
+    >>> sim["metrics"]["impedance"]["max_position_error_m"]  # doctest: +SKIP
+    """
+    from frfid.simulate import load_scenario
+
+    say = message or (lambda text: None)
+    envs = parse_environments(environments)
+    if plant not in ("true", "fitted"):
+        raise FrfidError(f"--plant {plant}: expected true or fitted")
+    if not rate_hz > 0:
+        raise FrfidError(f"--rate {rate_hz}: expected a positive rate in Hz")
+    scen = load_scenario(scenario)
+    out_path = Path(out) if out is not None else default_results_path(scen.name)
+    if out_path.suffix != ".h5":
+        raise FrfidError(f"--out {out_path}: expected a .h5 file")
+    inputs = gather_inputs(
+        master_path, slave_path, bandwidth_hz=bandwidth_hz, duration_s=duration_s, seed=seed,
+        message=say, progress=_stage(progress, 0.0, 0.3),
+    )
+    runs, metrics, wall = simulate_environments(
+        inputs, scen, envs, plant=plant, rate_hz=rate_hz, seed=seed, window_s=window_s,
+        use_numba=use_numba, progress=_stage(progress, 0.3, 0.9),
+    )
+    settings = {
+        "scenario": scen.name, "scenario_source": scen.source, "environments": list(envs),
+        "plant": plant, "rate_hz": rate_hz, "seed": seed, "window_s": window_s,
+        "use_numba": use_numba, "inputs": inputs.sources,
+    }
+    robot = f"{inputs.master.name}+{inputs.slave.name}"
+    replaced = write_results(out_path, runs, scen.name, metrics, settings, robot=robot)
+    if replaced:
+        say(f"{out_path}: replaced the previous results")
+    files: dict[str, Any] = {"results": str(out_path), "plots": []}
+    if plots:
+        from frfid.simulate.plots import plot_results
+
+        pdir = Path(plot_dir) if plot_dir is not None else out_path.with_name(
+            f"{out_path.stem}_plots"
+        )
+        files["plots"] = [str(p) for p in plot_results(runs, pdir, window_s)]
+    _stage(progress, 0.0, 1.0)(1.0)
+    duration = float(scen.duration_s)
+    return {
+        "scenario": scen.name,
+        "duration_s": duration,
+        "environments": list(envs),
+        "settings": settings,
+        "inputs": inputs.sources,
+        "made": inputs.made,
+        "metrics": metrics,
+        "comparison": comparison_rows(metrics, load_report_results()),
+        "timing": {
+            env: {"wall_s": w, "realtime_ratio": duration / w if w > 0 else float("inf")}
+            for env, w in wall.items()
+        },
+        "files": files,
+        "replaced": replaced,
+    }
+
+
+def run_pipeline(
+    *,
+    data_dir: str | Path = "data",
+    bandwidth_hz: float = 4.0,
+    duration_s: float = 100.0,
+    seed: int = 0,
+    scenario: str | Path = "report",
+    out: str | Path | None = None,
+    plot_dir: str | Path | None = None,
+    plots: bool = True,
+    rate_hz: float = 1000.0,
+    force: bool = False,
+    message: Message | None = None,
+    progress: Progress | None = None,
+) -> dict[str, Any]:
+    """``frfid pipeline``: measure both robots, fit, tune the slave, simulate both worlds.
+
+    Parameters
+    ----------
+    data_dir : str or Path
+        Folder of ``master.h5`` and ``slave.h5`` (written; existing ones need ``force``).
+    bandwidth_hz : float
+        Crossover of the slave's position loops, Hz.
+    duration_s : float
+        Length of each measurement experiment, s.
+    seed : int
+        Master measured with ``seed``, slave with ``seed + 1``, simulation with ``seed``.
+    scenario, out, plot_dir, plots, rate_hz
+        As :func:`run_simulate`.
+    force : bool
+        Replace existing measurement files.
+    message, progress : callable, optional
+
+    Returns
+    -------
+    dict
+        ``measure``, ``fit``, ``tune`` (per robot / joint summaries of the files written),
+        ``simulate`` (the :func:`run_simulate` report) and ``timing_s`` per stage.
+
+    Raises
+    ------
+    FrfidError
+        A measurement file exists without ``force``, or a stage failed.
+
+    Examples
+    --------
+    >>> report = run_pipeline(bandwidth_hz=4.0, force=True)  # doctest: +SKIP
+    >>> report["tune"]["joint1"]["crossover_hz"]  # doctest: +SKIP
+    4.0
+    """
+    say = message or (lambda text: None)
+    if not bandwidth_hz > 0:
+        raise FrfidError(f"--bandwidth {bandwidth_hz}: expected a positive crossover in Hz")
+    if not duration_s > 0:
+        raise FrfidError(f"--duration {duration_s}: expected a positive duration in s")
+    data = Path(data_dir)
+    paths = {"master": data / "master.h5", "slave": data / "slave.h5"}
+    for path in paths.values():
+        if path.exists() and not force:
+            raise FrfidError(f"{path}: exists; use --force to measure again and replace it")
+    timing: dict[str, float] = {}
+    t0 = time.perf_counter()
+    for i, (name, path) in enumerate(paths.items()):
+        say(f"measuring the {name} ({duration_s:g} s per joint) -> {path}")
+        measure_robot(name, path, duration_s=duration_s, seed=seed + i, force=force,
+                      progress=_stage(progress, 0.25 * i, 0.25 * (i + 1)))
+    timing["measure"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    for name, path in paths.items():
+        say(f"fitting the {name}'s joint models -> {path}:/fit")
+        fit_file(path)
+    timing["fit"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    say(f"tuning the slave's controllers at {bandwidth_hz:g} Hz -> {paths['slave']}:/tune")
+    tune_file(paths["slave"], bandwidth_hz)
+    timing["tune"] = time.perf_counter() - t0
+    _stage(progress, 0.0, 1.0)(0.55)
+    t0 = time.perf_counter()
+    sim = run_simulate(
+        scenario, "both", rate_hz=rate_hz, seed=seed, out=out, plot_dir=plot_dir, plots=plots,
+        master_path=paths["master"], slave_path=paths["slave"], bandwidth_hz=bandwidth_hz,
+        duration_s=duration_s, message=say, progress=_stage(progress, 0.55, 1.0),
+    )
+    timing["simulate"] = time.perf_counter() - t0
+    summaries = stage_summaries(paths["master"], paths["slave"])
+    return {
+        "bandwidth_hz": bandwidth_hz,
+        "duration_s": duration_s,
+        "seed": seed,
+        "files": {"master": str(paths["master"]), "slave": str(paths["slave"]), **sim["files"]},
+        **summaries,
+        "simulate": sim,
+        "timing_s": timing,
+    }

@@ -1,0 +1,511 @@
+"""The simulated robots: joint dynamics in state space, kinematics of the contact point, ode3.
+
+Robot equations (report eq. 3.1) with the environment force mapped by J_c^T::
+
+    q = diag(H_i(s)) M (u - f_c(qdot) + J_c(q)^T F)
+
+``H_i`` per joint from the robot file (``plant="true"``: K/(s(tau s+1)) times the flexible
+mode, coupling M, Coulomb friction f_c = coulomb tanh(qdot / v_f)) or from the fitted
+models (``plant="fitted"``: the fitted second-order models, M = I, no friction, as the report
+simulated). Each H_i is realised in state space (x_i' = A_i x_i + B_i w_i, q_i = C_i x_i).
+Every H_i here has relative degree two (C_i B_i = 0), so
+
+    qdot_i = C_i A_i x_i,      qddot_i = C_i A_i^2 x_i + (C_i A_i B_i) w_i,
+
+i.e. the joint accelerations are affine in the inputs: qddot = a(x) + G w with G diagonal.
+That gives the environment its exact algebra (see :mod:`frfid.simulate.environment`):
+the vertical acceleration of the end effector is yddot = J_c qddot + dJ_c qdot, and a
+normal force F changes it by s F with s = J_c G M J_c^T (the inverse apparent mass along
+the normal, m/s^2 per N).
+
+Integration: fixed-step Bogacki-Shampine (third order, Simulink's ode3, as the report
+used), ``substeps`` steps per control period with the controller torques held (ZOH).
+The contact set (holonomic) is decided at the start of each step.
+
+The scalar kernels are plain ``math`` code compiled by numba (see
+:func:`frfid.simulate.environment.maybe_jit`).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.signal
+
+from frfid.errors import FrfidError
+from frfid.robots import Robot
+from frfid.simulate.environment import holonomic_multiplier, impedance_force_solved, maybe_jit
+
+__all__ = [
+    "KIN_PARALLEL3",
+    "KIN_SERIAL3R",
+    "PlantArrays",
+    "contact_height",
+    "joint_state_space",
+    "plant_arrays",
+    "pose_scalar",
+    "rest_state",
+    "robot_rates",
+    "rk3_step",
+]
+
+KIN_SERIAL3R = 0
+KIN_PARALLEL3 = 1
+ENV_IMPEDANCE = 0
+ENV_HOLONOMIC = 1
+NO_SATURATION = 1e300
+
+
+@dataclass(frozen=True)
+class PlantArrays:
+    """One robot's simulation arrays (all joints padded to the same state order nx).
+
+    Attributes
+    ----------
+    A : ndarray, shape (3, nx, nx)
+    B, C, CA, CA2 : ndarray, shape (3, nx)
+        Per-joint input, output and the rows C A, C A^2.
+    CAB : ndarray, shape (3,)
+        G, rad/s^2 per N m.
+    coupling : ndarray, shape (3, 3)
+        M (dimensionless).
+    coulomb : ndarray, shape (3,)
+        Coulomb friction, N m.
+    friction_velocity : float
+        v_f of tanh(qdot / v_f), rad/s.
+    saturation : ndarray, shape (3,)
+        Actuator limit on |controller torque|, N m.
+    quantisation : ndarray, shape (3,)
+        Encoder step, rad (0: none).
+    noise_std : ndarray, shape (3,)
+        Sensor noise, rad.
+    kin_model : int
+        ``KIN_SERIAL3R`` or ``KIN_PARALLEL3``.
+    kin_params : ndarray, shape (5,)
+        serial3r: l1, l2, l3, x0, y0; parallel3: l1, l2, x0, y0, 0 (m).
+    elbow : int
+    """
+
+    A: np.ndarray
+    B: np.ndarray
+    C: np.ndarray
+    CA: np.ndarray
+    CA2: np.ndarray
+    CAB: np.ndarray
+    coupling: np.ndarray
+    coulomb: np.ndarray
+    friction_velocity: float
+    saturation: np.ndarray
+    quantisation: np.ndarray
+    noise_std: np.ndarray
+    kin_model: int
+    kin_params: np.ndarray
+    elbow: int
+
+
+def joint_state_space(num, den, where: str = "joint") -> tuple[np.ndarray, ...]:
+    """State-space realisation (A, B, C) of a strictly proper H(s) of relative degree >= 2.
+
+    Parameters
+    ----------
+    num, den : array_like
+        Descending powers of s; H from N m to rad.
+    where : str
+        Names the model in error messages.
+
+    Returns
+    -------
+    A : ndarray, shape (n, n)
+    B, C : ndarray, shape (n,)
+
+    Examples
+    --------
+    >>> A, B, C = joint_state_space([2.0], [0.1, 1.0, 0.0])
+    >>> float(C @ A @ B)  # high-frequency gain K / tau
+    20.0
+    """
+    num = np.trim_zeros(np.atleast_1d(np.asarray(num, dtype=float)), "f")
+    den = np.trim_zeros(np.atleast_1d(np.asarray(den, dtype=float)), "f")
+    if num.size == 0 or den.size == 0 or not np.all(np.isfinite(num)) or not np.all(
+        np.isfinite(den)
+    ):
+        raise FrfidError(f"{where}: expected a finite, nonzero transfer function")
+    if den.size - num.size < 2:
+        raise FrfidError(
+            f"{where}: the model needs relative degree >= 2 (torque to angle, like "
+            f"K/(s(tau s+1))), got numerator order {num.size - 1}, denominator order {den.size - 1}"
+        )
+    A, B, C, _ = scipy.signal.tf2ss(num, den)
+    return A, B[:, 0], C[0]
+
+
+def rest_state(A: np.ndarray, C: np.ndarray, q0: float) -> np.ndarray:
+    """State at rest with output q0: A x = 0 and C x = q0 (needs a pole at s = 0)."""
+    _, sv, vh = np.linalg.svd(A)
+    v = vh[-1]
+    if sv[-1] > 1e-9 * max(sv[0], 1.0) or abs(C @ v) < 1e-12:
+        raise FrfidError(
+            "joint model: expected an integrator (a pole at s = 0) to hold a rest angle"
+        )
+    return v * (q0 / (C @ v))
+
+
+def _kin_params(robot: Robot) -> tuple[int, np.ndarray]:
+    kin = robot.kinematics
+    p = np.zeros(5)
+    if kin.model == "serial3r":
+        p[:3] = kin.link_lengths_m
+        p[3:5] = kin.offset_m
+        return KIN_SERIAL3R, p
+    p[:2] = kin.link_lengths_m
+    p[2:4] = kin.offset_m
+    return KIN_PARALLEL3, p
+
+
+def plant_arrays(robot: Robot, fit=None, kind: str = "true") -> PlantArrays:
+    """Simulation arrays of one robot.
+
+    Parameters
+    ----------
+    robot : Robot
+        Kinematics and (for ``kind="true"``) the true dynamics and imperfections.
+    fit : list of (num, den), optional
+        Per joint fitted models (descending powers of s); needed for ``kind="fitted"``.
+    kind : {"true", "fitted"}
+        ``"true"``: the robot file's linear part (flexible mode, coupling), Coulomb
+        friction, actuator saturation, encoder quantisation and sensor noise.
+        ``"fitted"``: the fitted models, decoupled, without friction, saturation,
+        quantisation or noise (an ideal rig, as the report's simulation).
+
+    Returns
+    -------
+    PlantArrays
+    """
+    if kind not in ("true", "fitted"):
+        raise FrfidError(f"--plant {kind}: expected 'true' or 'fitted'")
+    n = robot.n_joints
+    if kind == "true":
+        tfs = [j.linear_tf() for j in robot.joints]
+        models = [(np.asarray(h.num[0][0], float), np.asarray(h.den[0][0], float)) for h in tfs]
+    else:
+        if fit is None or len(fit) != n:
+            raise FrfidError(f"{robot.name}: plant 'fitted' needs {n} fitted joint models")
+        models = [(np.asarray(a, float), np.asarray(b, float)) for a, b in fit]
+    realised = [
+        joint_state_space(num, den, f"{robot.name} joint {i + 1} ({kind} model)")
+        for i, (num, den) in enumerate(models)
+    ]
+    nx = max(r[0].shape[0] for r in realised)
+    A = np.zeros((n, nx, nx))
+    B = np.zeros((n, nx))
+    C = np.zeros((n, nx))
+    for i, (Ai, Bi, Ci) in enumerate(realised):
+        m = Ai.shape[0]
+        A[i, :m, :m], B[i, :m], C[i, :m] = Ai, Bi, Ci
+    CA = np.einsum("ij,ijk->ik", C, A)
+    CA2 = np.einsum("ij,ijk->ik", CA, A)
+    CAB = np.einsum("ij,ij->i", CA, B)
+    if np.any(CAB <= 0):
+        raise FrfidError(f"{robot.name}: a joint model has a non-positive high-frequency gain")
+    model, p = _kin_params(robot)
+    true = kind == "true"
+    return PlantArrays(
+        A=A, B=B, C=C, CA=CA, CA2=CA2, CAB=CAB,
+        coupling=np.array(robot.coupling, float) if true else np.eye(n),
+        coulomb=np.array([j.coulomb_nm for j in robot.joints]) if true else np.zeros(n),
+        friction_velocity=float(robot.friction_velocity_rad_s),
+        saturation=(
+            np.array([j.saturation_nm for j in robot.joints]) if true else np.full(n, NO_SATURATION)
+        ),
+        quantisation=np.array([j.quantisation_rad for j in robot.joints]) if true else np.zeros(n),
+        noise_std=np.array([j.noise_std_rad for j in robot.joints]) if true else np.zeros(n),
+        kin_model=model,
+        kin_params=p,
+        elbow=int(robot.kinematics.elbow),
+    )
+
+
+# --- scalar kernels (numba) -----------------------------------------------------------------
+
+
+@maybe_jit(inline=True)
+def _outputs(x, C, work, row):
+    """work[row, i] = C[i] . x[i] for each joint; returns that row."""
+    n, nx = x.shape
+    for i in range(n):
+        acc = 0.0
+        for j in range(nx):
+            acc += C[i, j] * x[i, j]
+        work[row, i] = acc
+    return work[row]
+
+
+@maybe_jit(inline=True)
+def _smooth_sign(z: float) -> float:
+    """tanh(z), skipping the call where tanh is exactly +-1 in double precision (|z| > 19.1)."""
+    if z > 19.1:
+        return 1.0
+    if z < -19.1:
+        return -1.0
+    return math.tanh(z)
+
+
+@maybe_jit(inline=True)
+def contact_height(model: int, p: np.ndarray, q: np.ndarray, qd: np.ndarray, jc: np.ndarray):
+    """Height y (m), ydot (m/s) and dJ_c qdot (m/s^2) of the end effector; J_c into ``jc``.
+
+    ``q``, ``qd``: joint angles (rad) and rates (rad/s), shape (3,); ``jc`` (3,) receives
+    dy/dq in m/rad.
+    """
+    if model == KIN_SERIAL3R:
+        a1 = q[0]
+        a2 = a1 + q[1]
+        a3 = a2 + q[2]
+        w1 = qd[0]
+        w2 = w1 + qd[1]
+        w3 = w2 + qd[2]
+        s1, s2, s3 = p[0] * math.sin(a1), p[1] * math.sin(a2), p[2] * math.sin(a3)
+        c1, c2, c3 = p[0] * math.cos(a1), p[1] * math.cos(a2), p[2] * math.cos(a3)
+        y = c1 + c2 + c3 + p[4]
+        jc[0] = -(s1 + s2 + s3)
+        jc[1] = -(s2 + s3)
+        jc[2] = -s3
+        djqd = -(c1 * w1 * w1 + c2 * w2 * w2 + c3 * w3 * w3)
+    else:
+        s2, s3 = p[0] * math.sin(q[1]), p[1] * math.sin(q[2])
+        y = s2 + s3 + p[3]
+        jc[0] = 0.0
+        jc[1] = p[0] * math.cos(q[1])
+        jc[2] = p[1] * math.cos(q[2])
+        djqd = -(s2 * qd[1] * qd[1] + s3 * qd[2] * qd[2])
+    ydot = jc[0] * qd[0] + jc[1] * qd[1] + jc[2] * qd[2]
+    return y, ydot, djqd
+
+
+# Below this angle change (rad) sin/cos are updated by the angle-addition formula with
+# Taylor series of sin and cos of the change: truncation < d^6/720 = 1.4e-21, far below
+# double rounding, at a few flops instead of a libm call (the plants call this 4x per step).
+TRIG_TAYLOR_MAX_RAD = 1e-3
+
+
+@maybe_jit(inline=True)
+def _sincos(a: float, trig: np.ndarray, j: int):
+    """(sin a, cos a) from the reference in trig[:, j] = (angle, sin, cos), refreshed when
+    a has moved more than TRIG_TAYLOR_MAX_RAD from it."""
+    d = a - trig[0, j]
+    if abs(d) < TRIG_TAYLOR_MAX_RAD:
+        d2 = d * d
+        sd = d * (1.0 - d2 / 6.0 * (1.0 - d2 / 20.0))
+        cd = 1.0 - d2 / 2.0 * (1.0 - d2 / 12.0)
+        return trig[1, j] * cd + trig[2, j] * sd, trig[2, j] * cd - trig[1, j] * sd
+    sa = math.sin(a)
+    ca = math.cos(a)
+    trig[0, j] = a
+    trig[1, j] = sa
+    trig[2, j] = ca
+    return sa, ca
+
+
+@maybe_jit(inline=True)
+def contact_height_cached(model, p, q, qd, jc, trig):
+    """:func:`contact_height` with sin/cos from the reference cache ``trig`` (3, 3)."""
+    if model == KIN_SERIAL3R:
+        a1 = q[0]
+        a2 = a1 + q[1]
+        a3 = a2 + q[2]
+        w1 = qd[0]
+        w2 = w1 + qd[1]
+        w3 = w2 + qd[2]
+        sn1, cs1 = _sincos(a1, trig, 0)
+        sn2, cs2 = _sincos(a2, trig, 1)
+        sn3, cs3 = _sincos(a3, trig, 2)
+        s1, s2, s3 = p[0] * sn1, p[1] * sn2, p[2] * sn3
+        c1, c2, c3 = p[0] * cs1, p[1] * cs2, p[2] * cs3
+        y = c1 + c2 + c3 + p[4]
+        jc[0] = -(s1 + s2 + s3)
+        jc[1] = -(s2 + s3)
+        jc[2] = -s3
+        djqd = -(c1 * w1 * w1 + c2 * w2 * w2 + c3 * w3 * w3)
+    else:
+        sn2, cs2 = _sincos(q[1], trig, 1)
+        sn3, cs3 = _sincos(q[2], trig, 2)
+        s2, s3 = p[0] * sn2, p[1] * sn3
+        y = s2 + s3 + p[3]
+        jc[0] = 0.0
+        jc[1] = p[0] * cs2
+        jc[2] = p[1] * cs3
+        djqd = -(s2 * qd[1] * qd[1] + s3 * qd[2] * qd[2])
+    ydot = jc[0] * qd[0] + jc[1] * qd[1] + jc[2] * qd[2]
+    return y, ydot, djqd
+
+
+@maybe_jit
+def pose_scalar(model: int, p: np.ndarray, q0: float, q1: float, q2: float):
+    """Forward kinematics (x m, y m, phi rad) of joint angles (rad)."""
+    if model == KIN_SERIAL3R:
+        a1 = q0
+        a2 = a1 + q1
+        a3 = a2 + q2
+        x = p[0] * math.sin(a1) + p[1] * math.sin(a2) + p[2] * math.sin(a3) + p[3]
+        y = p[0] * math.cos(a1) + p[1] * math.cos(a2) + p[2] * math.cos(a3) + p[4]
+        return x, y, a3
+    x = p[0] * math.cos(q1) + p[1] * math.cos(q2) + p[2]
+    y = p[0] * math.sin(q1) + p[1] * math.sin(q2) + p[3]
+    return x, y, q0
+
+
+@maybe_jit(inline=True)
+def robot_rates(
+    x, u, A, B, C, CA, CA2, CAB, M, coul, vf, model, p, env_mode, active, env, dx, work
+):
+    """State derivative of one robot under held torques u and the environment force.
+
+    Parameters
+    ----------
+    x : ndarray, shape (3, nx)
+        State.
+    u : ndarray, shape (3,)
+        Applied joint torques (controller + operator), N m.
+    A, B, C, CA, CA2, CAB, M, coul, vf, model, p
+        See :class:`PlantArrays`.
+    env_mode : int
+        0 impedance, 1 holonomic.
+    active : int
+        Holonomic contact active (1) or not (0); ignored for impedance.
+    env : ndarray, shape (7,)
+        y_e m, K_e N/m, B_e N s/m, M_e kg, alpha 1/s, beta 1/s, boundary layer m.
+    dx : ndarray, shape (3, nx)
+        Receives the derivative.
+    work : ndarray, shape (7, 3)
+        Scratch: q, qdot, J_c, M J_c; rows 4-6 the sin/cos reference cache (angle, sin,
+        cos) of the contact-height kinematics.
+
+    Returns
+    -------
+    F : float
+        Normal force, N (>= 0; holonomic: the multiplier where it pushes).
+    y, ydot : float
+        Height m and vertical velocity m/s.
+    """
+    n, nx = x.shape
+    q = work[0]
+    qd = work[1]
+    jc = work[2]
+    mj = work[3]
+    for i in range(n):
+        sq = 0.0
+        sv = 0.0
+        for j in range(nx):
+            sq += C[i, j] * x[i, j]
+            sv += CA[i, j] * x[i, j]
+        q[i] = sq
+        qd[i] = sv
+    y, ydot, djqd = contact_height_cached(model, p, q, qd, jc, work[4:7])
+    # net joint torques u - friction, kept in work[0] (q is no longer needed)
+    for k in range(n):
+        work[0, k] = u[k] - coul[k] * _smooth_sign(qd[k] / vf)
+    # w = M (u - friction) + F M J_c^T ; qddot_free = a + G M (u - friction)
+    yddot_free = djqd
+    s_inv = 0.0
+    for i in range(n):
+        mu = 0.0
+        mji = 0.0
+        for k in range(n):
+            mu += M[i, k] * work[0, k]
+            mji += M[i, k] * jc[k]
+        mj[i] = mji
+        a = 0.0
+        for j in range(nx):
+            a += CA2[i, j] * x[i, j]
+        yddot_free += jc[i] * (a + CAB[i] * mu)
+        s_inv += jc[i] * CAB[i] * mji
+        dx[i, 0] = mu
+    F = 0.0
+    if env_mode == ENV_IMPEDANCE:
+        F = impedance_force_solved(y, ydot, yddot_free, s_inv, env[0], env[1], env[2], env[3])
+    elif active != 0:
+        F = holonomic_multiplier(y - env[0], ydot, yddot_free, s_inv, env[4], env[5])
+        if F < 0.0:
+            F = 0.0
+    for i in range(n):
+        w = dx[i, 0] + F * mj[i]  # dx[i, 0] holds M (u - friction) until overwritten here
+        for r in range(nx):
+            acc = B[i, r] * w
+            for j in range(nx):
+                acc += A[i, r, j] * x[i, j]
+            dx[i, r] = acc
+    return F, y, ydot
+
+
+@maybe_jit
+def rk3_step(
+    x, u, h, A, B, C, CA, CA2, CAB, M, coul, vf, model, p, env_mode, active, env,
+    k1, k2, k3, xt, work, rs,
+):
+    """One Bogacki-Shampine (ode3) step of length h (s) for one robot, in place on x.
+
+    Touching (decided at the start of the step, both models): the robot starts touching
+    when it reaches the surface (c <= 0) and stops when it leaves the boundary layer
+    (c > delta, ``env[6]``), so resting on the surface at zero force is one contact, not
+    a flicker. Holonomic: while touching, the multiplier is applied where it pushes
+    (lambda > 0) and is zero where it would pull, so the surface never holds the robot.
+    Impedance: the force is the model's (zero above the surface) whatever the flag.
+
+    First same as last: the derivative at the new state (the method's fourth stage) is
+    left in ``k1`` for the next step, which reuses it unless the torques changed (the
+    caller sets ``rs[0] = 0``) or the touching state changes.
+
+    Parameters
+    ----------
+    rs : ndarray, shape (4,)
+        In/out: k1 valid (1/0), force in k1 (N), height y (m) and ydot (m/s) at x.
+
+    Returns
+    -------
+    F : float
+        Normal force at the start of the step, N (>= 0).
+    touching : int
+        The touching state used for the step.
+    c, cdot : float
+        Constraint y - y_e (m) and its rate (m/s) at the start of the step.
+    F_end : float
+        Normal force at the end of the step (torques held), N (>= 0).
+    """
+    n, nx = x.shape
+    c = rs[2] - env[0]
+    cdot = rs[3]
+    touching = active
+    if active == 0 and c <= 0.0:
+        touching = 1
+    elif active != 0 and c > env[6]:
+        touching = 0
+    if rs[0] == 0.0 or touching != active:
+        F, y, ydot = robot_rates(
+            x, u, A, B, C, CA, CA2, CAB, M, coul, vf, model, p, env_mode, touching, env, k1,
+            work,
+        )
+    else:
+        F = rs[1]
+    for i in range(n):
+        for j in range(nx):
+            xt[i, j] = x[i, j] + 0.5 * h * k1[i, j]
+    robot_rates(xt, u, A, B, C, CA, CA2, CAB, M, coul, vf, model, p, env_mode, touching, env,
+                k2, work)
+    for i in range(n):
+        for j in range(nx):
+            xt[i, j] = x[i, j] + 0.75 * h * k2[i, j]
+    robot_rates(xt, u, A, B, C, CA, CA2, CAB, M, coul, vf, model, p, env_mode, touching, env,
+                k3, work)
+    for i in range(n):
+        for j in range(nx):
+            x[i, j] += h * (2.0 / 9.0 * k1[i, j] + 1.0 / 3.0 * k2[i, j] + 4.0 / 9.0 * k3[i, j])
+    F_end, y_end, ydot_end = robot_rates(
+        x, u, A, B, C, CA, CA2, CAB, M, coul, vf, model, p, env_mode, touching, env, k1, work
+    )
+    rs[0] = 1.0
+    rs[1] = F_end
+    rs[2] = y_end
+    rs[3] = ydot_end
+    return (F if F > 0.0 else 0.0), touching, c, cdot, (F_end if F_end > 0.0 else 0.0)

@@ -1,0 +1,266 @@
+"""The results file of ``frfid simulate``: ``results/<scenario>.h5`` (docs/FORMAT.md).
+
+Layout (frfid HDF5 format version 1, section "results file"):
+
+- root attrs as every frfid file (``format``, ``format_version``, ``robot``, ``created``,
+  ``frfid_version``) with ``robot = "<master>+<slave>"``, plus ``kind = "results"``,
+  ``scenario`` (its name) and ``settings`` (JSON: how the run was made);
+- one group per simulated environment, ``/impedance`` and/or ``/holonomic``, holding
+  ``t`` (N,) s; ``master/q``, ``slave/q`` (N, 3) rad; ``master/pose``, ``slave/pose``
+  (N, 3) [x m, y m, phi rad]; ``master/force``, ``slave/force`` (N,) N (normal, positive
+  into the surface); ``master/torque``, ``slave/torque`` (N, 3) N m;
+  ``operator/pose_desired`` (N, 3), ``operator/force_desired`` (N,) N,
+  ``operator/torque`` (N, 3) N m; ``contact`` (N,) int8 (bit 0 master, bit 1 slave);
+  attrs ``metrics``, ``settings``, ``events``, ``diagnostics`` (JSON; NaN stored as null).
+
+Results are derived data that a rerun reproduces exactly (same seed), so unlike the
+measurement files an existing results file is replaced, atomically, and the caller is told
+(:func:`write_results` returns whether it replaced one) rather than refused.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import h5py
+import numpy as np
+
+from frfid.errors import FrfidError
+from frfid.fileformat import (
+    open_for_reading,
+    read_json_attr,
+    write_json_attr,
+    write_new_file,
+    write_root_attrs,
+)
+
+__all__ = ["ENVIRONMENTS", "RESULT_DATASETS", "StoredRun", "read_results", "write_results"]
+
+ENVIRONMENTS = ("impedance", "holonomic")
+
+#: dataset path in the group -> (SimResult attribute, unit)
+RESULT_DATASETS: dict[str, tuple[str, str]] = {
+    "t": ("t", "s"),
+    "master/q": ("master_q", "rad"),
+    "slave/q": ("slave_q", "rad"),
+    "master/pose": ("master_pose", "m, m, rad"),
+    "slave/pose": ("slave_pose", "m, m, rad"),
+    "master/force": ("master_force", "N"),
+    "slave/force": ("slave_force", "N"),
+    "master/torque": ("master_torque", "N m"),
+    "slave/torque": ("slave_torque", "N m"),
+    "operator/pose_desired": ("pose_desired", "m, m, rad"),
+    "operator/force_desired": ("force_desired", "N"),
+    "operator/torque": ("operator_torque", "N m"),
+    "contact": ("contact", "bit 0 master, bit 1 slave"),
+}
+_OPTIONAL = {"operator/torque"}
+
+
+@dataclass
+class StoredRun:
+    """One environment's run read back from a results file.
+
+    Has the array attributes of :class:`frfid.simulate.SimResult` (same names, shapes
+    and units, see :data:`RESULT_DATASETS`), so the metrics and plots take either.
+    """
+
+    environment: str
+    t: np.ndarray
+    master_q: np.ndarray
+    slave_q: np.ndarray
+    master_pose: np.ndarray
+    slave_pose: np.ndarray
+    master_force: np.ndarray
+    slave_force: np.ndarray
+    master_torque: np.ndarray
+    slave_torque: np.ndarray
+    pose_desired: np.ndarray
+    force_desired: np.ndarray
+    contact: np.ndarray
+    operator_torque: np.ndarray | None = None
+    events: Any = None
+    diagnostics: dict[str, Any] = field(default_factory=dict)
+    metrics: dict[str, Any] = field(default_factory=dict)
+    settings: dict[str, Any] = field(default_factory=dict)
+
+
+def _check_run(env: str, run: Any) -> int:
+    """Validate shapes and finiteness of one run; return N."""
+    t = np.asarray(run.t)
+    n = t.shape[0] if t.ndim == 1 else -1
+    if n < 1:
+        raise FrfidError(f"results/{env}: t: expected a 1-D array of sample times")
+    for path, (attr, _unit) in RESULT_DATASETS.items():
+        value = getattr(run, attr, None)
+        if value is None:
+            if path in _OPTIONAL:
+                continue
+            raise FrfidError(f"results/{env}: {path}: missing (attribute {attr})")
+        arr = np.asarray(value)
+        if arr.shape[0] != n:
+            raise FrfidError(f"results/{env}: {path}: expected {n} samples, got shape {arr.shape}")
+        if arr.dtype.kind == "f" and not np.all(np.isfinite(arr)):
+            raise FrfidError(f"results/{env}: {path}: non-finite values")
+    return n
+
+
+def write_results(
+    path: str | Path,
+    runs: Mapping[str, Any],
+    scenario: str,
+    metrics: Mapping[str, Mapping[str, Any]] | None = None,
+    settings: Mapping[str, Any] | None = None,
+    robot: str = "master+slave",
+) -> bool:
+    """Write (or atomically replace) a results file.
+
+    Parameters
+    ----------
+    path : str or Path
+        Target, e.g. ``results/report.h5``; the folder is created.
+    runs : mapping
+        ``{"impedance": SimResult, "holonomic": SimResult}`` (either may be absent).
+    scenario : str
+        Scenario name, stored as a root attr.
+    metrics : mapping, optional
+        ``{environment: compute_metrics(...)}``, stored as the group's ``metrics`` attr.
+    settings : mapping, optional
+        How the run was made (rate, plant, seed, inputs...), JSON; root attr and per group.
+    robot : str
+        Root attr ``robot``.
+
+    Returns
+    -------
+    bool
+        True when an existing file was replaced.
+
+    Raises
+    ------
+    FrfidError
+        No run, an unknown environment, or arrays of the wrong shape or non-finite.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> from types import SimpleNamespace
+    >>> n = 3
+    >>> run = SimpleNamespace(t=np.arange(n) / 1e3, contact=np.zeros(n, np.int8),
+    ...     master_force=np.zeros(n), slave_force=np.zeros(n), force_desired=np.zeros(n),
+    ...     **{a: np.zeros((n, 3)) for a in ("master_q", "slave_q", "master_pose",
+    ...        "slave_pose", "pose_desired", "master_torque", "slave_torque")})
+    >>> out = Path(tempfile.mkdtemp()) / "demo.h5"
+    >>> write_results(out, {"impedance": run}, "demo")
+    False
+    >>> read_results(out)["impedance"].t.shape
+    (3,)
+    """
+    if not runs:
+        raise FrfidError(f"{path}: no simulated environment to write")
+    for env, run in runs.items():
+        if env not in ENVIRONMENTS:
+            raise FrfidError(f"{path}: environment {env!r}: expected one of {ENVIRONMENTS}")
+        _check_run(env, run)
+    metrics = metrics or {}
+    settings = dict(settings or {})
+    path = Path(path)
+    existed = path.exists()
+
+    def fill(f: h5py.File) -> None:
+        write_root_attrs(f, robot)
+        f.attrs["kind"] = "results"
+        f.attrs["scenario"] = scenario
+        write_json_attr(f, "settings", _jsonable(settings))
+        for env, run in runs.items():
+            g = f.create_group(env)
+            for dpath, (attr, unit) in RESULT_DATASETS.items():
+                value = getattr(run, attr, None)
+                if value is None:
+                    continue
+                arr = np.asarray(value)
+                arr = arr.astype(np.int8) if dpath == "contact" else arr.astype(float)
+                ds = g.create_dataset(dpath, data=arr, compression="gzip", compression_opts=4)
+                ds.attrs["unit"] = unit
+            write_json_attr(g, "metrics", _jsonable(metrics.get(env, {})))
+            write_json_attr(g, "settings", _jsonable(settings))
+            write_json_attr(g, "events", _jsonable(getattr(run, "events", None)))
+            write_json_attr(g, "diagnostics", _jsonable(getattr(run, "diagnostics", None) or {}))
+
+    write_new_file(path, fill, force=True)
+    return existed
+
+
+def _jsonable(value: Any) -> Any:
+    """Recursively turn numpy values, tuples and dataclass-like objects into JSON types.
+
+    Non-finite floats become None (JSON null), which every JSON reader accepts.
+    """
+    if isinstance(value, float | np.floating):
+        return float(value) if np.isfinite(value) else None
+    if value is None or isinstance(value, bool | int | str):
+        return value
+    if isinstance(value, np.ndarray):
+        return _jsonable(value.tolist())
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, Mapping):
+        return {str(k): _jsonable(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_jsonable(v) for v in value]
+    if hasattr(value, "__dict__"):
+        return {k: _jsonable(v) for k, v in vars(value).items() if not k.startswith("_")}
+    return str(value)
+
+
+def read_results(path: str | Path) -> dict[str, StoredRun]:
+    """Read every environment's run from a results file.
+
+    Parameters
+    ----------
+    path : str or Path
+
+    Returns
+    -------
+    dict
+        ``{environment: StoredRun}`` for the groups present.
+
+    Raises
+    ------
+    FrfidError
+        Missing file, not HDF5, not a results file, or a dataset missing.
+
+    Examples
+    --------
+    >>> read_results("results/report.h5")["holonomic"].slave_pose.shape  # doctest: +SKIP
+    (45501, 3)
+    """
+    path = Path(path)
+    out: dict[str, StoredRun] = {}
+    with open_for_reading(path) as f:
+        if f.attrs.get("kind") != "results":
+            raise FrfidError(f"{path}: not a results file (root attr kind != 'results')")
+        for env in ENVIRONMENTS:
+            if env not in f:
+                continue
+            g = f[env]
+            arrays: dict[str, Any] = {}
+            for dpath, (attr, _unit) in RESULT_DATASETS.items():
+                if dpath not in g:
+                    if dpath in _OPTIONAL:
+                        continue
+                    raise FrfidError(f"{path}: /{env}/{dpath}: missing")
+                arrays[attr] = g[dpath][()]
+            out[env] = StoredRun(
+                environment=env,
+                events=read_json_attr(g, "events"),
+                diagnostics=read_json_attr(g, "diagnostics", {}),
+                metrics=read_json_attr(g, "metrics", {}),
+                settings=read_json_attr(g, "settings", {}),
+                **arrays,
+            )
+    if not out:
+        raise FrfidError(f"{path}: no /impedance or /holonomic group")
+    return out
