@@ -6,6 +6,7 @@ import json
 import sys
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
+from pathlib import Path
 from typing import Any, NoReturn
 
 import numpy as np
@@ -15,7 +16,7 @@ from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
 from frfid.errors import FrfidError
 
-__all__ = ["console", "fail", "print_json", "progress_bar", "user_errors"]
+__all__ = ["console", "fail", "print_json", "progress_bar", "stage_file", "user_errors"]
 
 console = Console()
 err_console = Console(stderr=True)
@@ -68,3 +69,20 @@ def progress_bar(description: str, enabled: bool = True) -> Iterator[Callable[[f
     ) as prog:
         task = prog.add_task(description, total=1.0)
         yield lambda fraction: prog.update(task, completed=min(max(fraction, 0.0), 1.0))
+
+
+def stage_file(file: Path | None, robot: str | None, default: Path = Path("data/slave.h5")) -> Path:
+    """The frfid file a later stage works on: FILE, or ``data/<robot>.h5`` for --robot.
+
+    Raises
+    ------
+    FrfidError
+        Both given, or a robot other than master/slave.
+    """
+    if robot is not None:
+        if file is not None:
+            raise FrfidError(f"--robot {robot} and FILE {file}: give one of them, not both")
+        if robot not in ("master", "slave"):
+            raise FrfidError(f"--robot {robot}: expected master or slave (or give a FILE)")
+        return Path("data") / f"{robot}.h5"
+    return default if file is None else file

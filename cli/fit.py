@@ -13,11 +13,10 @@ import typer
 from rich.table import Table
 
 from frfid.errors import FrfidError
-from frfid_cli.common import console, err_console, print_json, progress_bar, user_errors
+from frfid_cli.common import console, err_console, print_json, progress_bar, stage_file, user_errors
 
 __all__ = ["register"]
 
-DEFAULT_FILE = Path("data/slave.h5")
 
 
 class Weighting(StrEnum):
@@ -142,7 +141,7 @@ def fit(
     from frfid.fit.store import has_fit, write_fits
 
     with user_errors():
-        path = _target(file, robot)
+        path = stage_file(file, robot)
         frf = read_frf(path)
         if has_fit(path) and not force:
             raise FrfidError(f"{path}: /fit: exists from an earlier fit; use --force to replace it")
@@ -174,16 +173,6 @@ def fit(
     console.print(f"wrote {path}:/fit{note}", markup=False)
     for p in pngs:
         console.print(f"wrote {p}", markup=False)
-
-
-def _target(file: Path | None, robot: str | None) -> Path:
-    if robot is not None:
-        if file is not None:
-            raise FrfidError(f"--robot {robot} and FILE {file}: give one of them, not both")
-        if robot not in ("master", "slave"):
-            raise FrfidError(f"--robot {robot}: expected master or slave (or give a FILE)")
-        return Path("data") / f"{robot}.h5"
-    return DEFAULT_FILE if file is None else file
 
 
 def _pm(value: float, std: float) -> str:

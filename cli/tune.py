@@ -13,11 +13,18 @@ import typer
 from rich.table import Table
 
 from frfid.errors import FrfidError
-from frfid_cli.common import console, err_console, fail, print_json, progress_bar, user_errors
+from frfid_cli.common import (
+    console,
+    err_console,
+    fail,
+    print_json,
+    progress_bar,
+    stage_file,
+    user_errors,
+)
 
 __all__ = ["register"]
 
-DEFAULT_FILE = Path("data/slave.h5")
 
 
 class Basis(StrEnum):
@@ -119,7 +126,7 @@ def tune(
     from frfid.tune.store import existing_tunes, read_joint_plants, write_tunes
 
     with user_errors():
-        path = _target(file, robot)
+        path = stage_file(file, robot)
         if not path.exists():
             raise FrfidError(f"{path}: file not found (make it with frfid measure, then"
                              " frfid fit)")
@@ -169,16 +176,6 @@ def tune(
             console.print(f"wrote {path}:/tune{note}", markup=False)
         else:
             console.print("dry run: nothing written", markup=False)
-
-
-def _target(file: Path | None, robot: str | None) -> Path:
-    if robot is not None:
-        if file is not None:
-            raise FrfidError(f"--robot {robot} and FILE {file}: give one of them, not both")
-        if robot not in ("master", "slave"):
-            raise FrfidError(f"--robot {robot}: expected master or slave (or give a FILE)")
-        return Path("data") / f"{robot}.h5"
-    return DEFAULT_FILE if file is None else file
 
 
 def _f(v: float | None, fmt: str = ".2f") -> str:

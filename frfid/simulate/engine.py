@@ -581,15 +581,21 @@ def run_scenario(
     margs = _plant_args(pm) + (noise_m,)
     sargs = _plant_args(ps) + (noise_s, int(ps.elbow))
     chunk = max(1, int(rate_hz))  # one simulated second per call: progress and Ctrl-C
+    args = (
+        int(scenario.substeps), dt, env_mode, env, *margs, *sargs,
+        fb, fa, fz, fpid, fstate, q_op, force_d, xm, xs, rsm, rss, st, diag,
+        out_qm, out_qs, out_pm, out_ps, out_fm, out_fs, out_tm, out_ts, out_to, out_contact,
+    )
+    # The first call in a process compiles (or loads from the cache) the numba kernel; a
+    # zero-sample call does that up front so that wall_time_s measures the simulation.
+    compile0 = time.perf_counter()
+    kernel(0, 0, *args)
+    compile_s = time.perf_counter() - compile0
     wall0 = time.perf_counter()
     k = 0
     while k < n:
         k_stop = min(n, k + chunk)
-        status, k_fail, value = kernel(
-            k, k_stop, int(scenario.substeps), dt, env_mode, env, *margs, *sargs,
-            fb, fa, fz, fpid, fstate, q_op, force_d, xm, xs, rsm, rss, st, diag,
-            out_qm, out_qs, out_pm, out_ps, out_fm, out_fs, out_tm, out_ts, out_to, out_contact,
-        )
+        status, k_fail, value = kernel(k, k_stop, *args)
         if status != OK:
             _raise_failure(status, int(k_fail), float(value), t, environment, out_qm, out_qs,
                            kin_m, q_op)
@@ -610,6 +616,7 @@ def run_scenario(
         "boundary_layer_m": bl,
         "within_boundary_layer": bool(environment != "holonomic" or max(diag[0], diag[1]) <= bl),
         "wall_time_s": wall,
+        "jit_load_s": compile_s,
         "realtime_factor": float(t[-1] / wall) if wall > 0 else float("inf"),
         "rate_hz": float(rate_hz),
         "substeps": int(scenario.substeps),
