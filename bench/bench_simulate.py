@@ -24,6 +24,7 @@ Run: ``python bench/run.py simulate`` or ``python bench/bench_simulate.py``.
 from __future__ import annotations
 
 import time
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import control
@@ -95,10 +96,22 @@ def main() -> None:
         print(f"frfid {env:9s}: {walls[env]:.3f} s wall, {duration / walls[env]:.0f}x real time"
               + (f" (time-stepping kernel alone: {kernel:.0f}x)" if kernel else ""))
     total = sum(walls.values())
-    ratio = 2 * duration / total
+    print(f"frfid both environments one after the other: {total:.3f} s for "
+          f"{2 * duration:g} s simulated: {2 * duration / total:.0f}x real time")
+
+    def both_in_parallel() -> list:
+        with ThreadPoolExecutor(max_workers=2) as pool:
+            return list(pool.map(lambda env: run_scenario(
+                scenario, master, slave, models, env, rate_hz=RATE_HZ),
+                ("impedance", "holonomic")))
+
+    w_par, par_runs = _best_of(3, both_in_parallel)
+    same = all(np.array_equal(r.slave_pose, runs[r.environment].slave_pose) for r in par_runs)
+    ratio = 2 * duration / w_par
     verdict = "meets" if ratio >= TARGET_RATIO else "MISSES"
-    print(f"frfid both environments: {total:.3f} s for {2 * duration:g} s simulated: "
-          f"{ratio:.0f}x real time ({verdict} the {TARGET_RATIO:g}x target)")
+    print(f"frfid both environments in parallel threads (as frfid simulate runs them): "
+          f"{w_par:.3f} s: {ratio:.0f}x real time ({verdict} the {TARGET_RATIO:g}x target; "
+          f"results identical to the sequential runs: {same})")
 
     imp = runs["impedance"]
     base_wall, base_rms = slave_loop_baseline(slave, models, imp.master_pose, imp.t)

@@ -104,6 +104,13 @@ def _print_simulation(sim: dict[str, Any]) -> None:
         for line in lines:
             console.print("  " + line, highlight=False, markup=False)
     console.print("  " + _ERROR_LEGEND, highlight=False, markup=False)
+    if "timing_all" in sim and len(sim["environments"]) > 1:
+        ta = sim["timing_all"]
+        console.print(
+            f"  all environments: {ta['simulated_s']:g} s simulated in {ta['wall_s']:.2f} s "
+            f"({ta['realtime_ratio']:.0f}x real time, run in parallel)",
+            highlight=False, markup=False,
+        )
     for env in sim["environments"]:
         table = Table(title=f"{env}: frfid beside the report (its section 4) and the targets",
                       title_justify="left")

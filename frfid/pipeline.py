@@ -15,8 +15,10 @@ Everything here is orchestration; the numerics live in the stage subpackages.
 
 from __future__ import annotations
 
+import os
 import time
 from collections.abc import Callable, Sequence
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
 
@@ -129,23 +131,36 @@ def simulate_environments(
     """
     from frfid.simulate import run_scenario
 
-    runs: dict[str, Any] = {}
-    metrics: dict[str, dict[str, Any]] = {}
-    wall: dict[str, float] = {}
-    for i, env in enumerate(environments):
-        sub = _stage(progress, i / len(environments), (i + 1) / len(environments))
+    done = [0.0] * len(environments)
+
+    def simulate(i: int, env: str) -> tuple[Any, float]:
+        def sub(fraction: float) -> None:
+            done[i] = fraction
+            if progress is not None:
+                progress(sum(done) / len(done))
+
         t0 = time.perf_counter()
         run = run_scenario(
             scenario, inputs.master, inputs.slave, inputs.models, env, plant=plant,
             rate_hz=rate_hz, seed=seed, progress=sub, use_numba=use_numba,
         )
-        wall[env] = time.perf_counter() - t0
-        runs[env] = run
+        sub(1.0)
+        return run, time.perf_counter() - t0
+
+    # The environments are independent runs: with the compiled kernel (which releases the
+    # GIL) they share the cores; each run's numbers do not depend on how they are run.
+    workers = min(len(environments), os.cpu_count() or 1) if use_numba else 1
+    with ThreadPoolExecutor(max_workers=max(workers, 1)) as pool:
+        done_runs = list(pool.map(simulate, range(len(environments)), environments))
+    runs: dict[str, Any] = {}
+    metrics: dict[str, dict[str, Any]] = {}
+    wall: dict[str, float] = {}
+    for env, (run, seconds) in zip(environments, done_runs, strict=True):
+        runs[env], wall[env] = run, seconds
         metrics[env] = compute_metrics(
             run, surface_y_m=scenario.surface_y_m, window_s=window_s,
             boundary_layer_m=scenario.holonomic.boundary_layer_m if env == "holonomic" else None,
         )
-        sub(1.0)
     return runs, metrics, wall
 
 
@@ -205,6 +220,7 @@ def run_simulate(
         ``scenario``, ``duration_s``, ``environments``, ``settings``, ``inputs``
         (sources), ``made``, ``metrics`` (per environment), ``comparison`` (rows beside
         the report's figures), ``timing`` (wall s and ratio to real time per environment),
+        ``timing_all`` (the same for all environments together, run in parallel threads),
         ``files`` (results, plots), ``replaced``.
 
     Examples
@@ -228,10 +244,12 @@ def run_simulate(
         master_path, slave_path, bandwidth_hz=bandwidth_hz, duration_s=duration_s, seed=seed,
         message=say, progress=_stage(progress, 0.0, 0.3),
     )
+    t_sim = time.perf_counter()
     runs, metrics, wall = simulate_environments(
         inputs, scen, envs, plant=plant, rate_hz=rate_hz, seed=seed, window_s=window_s,
         use_numba=use_numba, progress=_stage(progress, 0.3, 0.9),
     )
+    wall_all = time.perf_counter() - t_sim
     settings = {
         "scenario": scen.name, "scenario_source": scen.source, "environments": list(envs),
         "plant": plant, "rate_hz": rate_hz, "seed": seed, "window_s": window_s,
@@ -263,6 +281,11 @@ def run_simulate(
         "timing": {
             env: {"wall_s": w, "realtime_ratio": duration / w if w > 0 else float("inf")}
             for env, w in wall.items()
+        },
+        "timing_all": {
+            "wall_s": wall_all,
+            "simulated_s": duration * len(envs),
+            "realtime_ratio": duration * len(envs) / wall_all if wall_all > 0 else float("inf"),
         },
         "files": files,
         "replaced": replaced,

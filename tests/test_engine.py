@@ -204,3 +204,18 @@ def test_fitted_plant_runs_without_imperfections(robots, scenario):
     res = _run(robots, scenario, "impedance", plant="fitted", duration_s=0.2)
     # no sensor noise or quantisation: the arm rests exactly at the start pose
     np.testing.assert_allclose(res.slave_pose[:, 1], res.slave_pose[0, 1], atol=1e-12)
+
+
+def test_parallel_threads_give_the_sequential_numbers(robots, scenario):
+    # frfid simulate runs the environments in threads (the kernel releases the GIL): each
+    # run must not depend on what runs beside it.
+    from concurrent.futures import ThreadPoolExecutor
+
+    sc = _contact_scenario(scenario)
+    envs = ("impedance", "holonomic")
+    seq = [_run(robots, sc, env, duration_s=0.3) for env in envs]
+    with ThreadPoolExecutor(max_workers=2) as pool:
+        par = list(pool.map(lambda env: _run(robots, sc, env, duration_s=0.3), envs))
+    for a, b in zip(seq, par, strict=True):
+        np.testing.assert_array_equal(a.slave_pose, b.slave_pose)
+        np.testing.assert_array_equal(a.master_force, b.master_force)

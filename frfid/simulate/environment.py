@@ -79,7 +79,7 @@ if NUMBA_ENABLED:
 
 
 def maybe_jit(func=None, *, inline: bool = False):
-    """``numba.njit(cache=True)`` unless numba is disabled (``FRFID_NO_NUMBA=1``).
+    """``numba.njit(cache=True, nogil=True)`` unless numba is disabled (``FRFID_NO_NUMBA=1``).
 
     ``inline=True`` inlines the function into its numba callers (small hot helpers: saves
     the call and the reference counting of array arguments).
@@ -90,7 +90,10 @@ def maybe_jit(func=None, *, inline: bool = False):
         return func
     import numba
 
-    return numba.njit(cache=True, error_model="numpy", inline="always" if inline else "never")(func)
+    # nogil: the two environments of a scenario run in parallel threads (frfid.pipeline).
+    return numba.njit(
+        cache=True, nogil=True, error_model="numpy", inline="always" if inline else "never"
+    )(func)
 
 
 @maybe_jit
