@@ -54,9 +54,11 @@ def print_json(value: Any) -> None:
 def progress_bar(description: str, enabled: bool = True) -> Iterator[Callable[[float], None]]:
     """A rich progress bar on stderr; yields ``update(fraction_done)``.
 
-    Disabled (a no-op callback) when ``enabled`` is false, e.g. with ``--json``.
+    Disabled (a no-op callback) when ``enabled`` is false, e.g. with ``--json``, and
+    when stderr is not a terminal (rich would leave a blank line in a captured stderr,
+    in front of a one-line ``frfid: error: ...``).
     """
-    if not enabled:
+    if not enabled or not err_console.is_terminal:
         yield lambda fraction: None
         return
     with Progress(

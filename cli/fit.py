@@ -142,6 +142,14 @@ def fit(
 
     with user_errors():
         path = stage_file(file, robot)
+        if plot is not None and plot.exists() and not plot.is_dir():
+            raise FrfidError(f"--plot {plot}: is a file; expected a folder for the PNG files")
+        if plot is not None:
+            try:  # now, so that an impossible folder fails before /fit is written
+                plot.mkdir(parents=True, exist_ok=True)
+            except OSError as exc:
+                msg = f"--plot {plot}: cannot create the folder ({exc.strerror})"
+                raise FrfidError(msg) from None
         frf = read_frf(path)
         if has_fit(path) and not force:
             raise FrfidError(f"{path}: /fit: exists from an earlier fit; use --force to replace it")
@@ -198,3 +206,11 @@ def _print_table(fits: Any) -> None:
         if a.n_lines:
             table.add_row("above band", f"ARE {a.are:.1%}, MRE {a.mre:.1%} ({a.n_lines} lines)")
         console.print(table)
+        if res.band_rule.startswith("flex guard") and a.n_lines:
+            console.print(
+                f"note: {res.name}: the FRF shows a flexible mode ({res.band_rule}) that"
+                f" {res.structure.form} ignores; fitted below it, to {hi:.3g} Hz; above the"
+                f" band the model misses by ARE {a.are:.0%}, MRE {a.mre:.0%} (--order 2/4"
+                " fits the mode).",
+                markup=False, highlight=False,
+            )

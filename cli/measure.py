@@ -30,6 +30,11 @@ class Phases(StrEnum):
     schroeder = "schroeder"
 
 
+class Shaping(StrEnum):
+    flat = "flat"
+    pink = "pink"
+
+
 DEFAULT_FS_HZ = 4000.0
 DEFAULT_DURATION_S = 100.0
 DEFAULT_BAND_HZ = (0.1, 200.0)
@@ -132,6 +137,20 @@ def measure(
     phases: Annotated[
         Phases, typer.Option(help="Rig multisine phases: random or schroeder (low crest factor).")
     ] = Phases.random,
+    shaping: Annotated[
+        Shaping,
+        typer.Option(
+            help="Rig multisine line amplitudes: flat (equal) or pink (proportional to"
+            " 1/sqrt(f), equal power per decade)."
+        ),
+    ] = Shaping.flat,
+    line_step: Annotated[
+        int,
+        typer.Option(
+            help="Rig multisine: excite every k-th line of the 1/period Hz grid inside --band"
+            " (1: all lines; k > 1 leaves unexcited lines between them)."
+        ),
+    ] = 1,
     nperseg: Annotated[
         int | None,
         typer.Option(
@@ -207,7 +226,9 @@ def measure(
                 band_hz=band,
                 period_s=period,
                 phases=phases.value,
+                shaping=shaping.value,
                 transient_periods=transient_periods,
+                line_step=line_step,
             )
             with progress_bar(f"measuring {rob.name}", enabled=not json_out) as update:
                 result = workflow.measure_robot_to_file(
@@ -324,6 +345,8 @@ def _describe_lines(info: dict[str, Any]) -> list[str]:
                 lines.append(f"    {k}: {_poly(v.get('num'))} / {_poly(v.get('den'))}{disc}")
         elif group == "frf":
             lines += _frf_lines(entry)
+        elif group == "fit" and isinstance(entry, dict) and "members" in entry:
+            lines += _fit_lines(entry)
         else:
             lines += _generic_lines(group, entry)
     return lines
@@ -355,6 +378,33 @@ def _frf_lines(e: dict[str, Any]) -> list[str]:
     out.append(f"    settings: {_kv(settings)}")
     if isinstance(routes, dict):
         out += [f"    {name}: {text}" for name, text in routes.items()]
+    return out
+
+
+def _fit_lines(e: dict[str, Any]) -> list[str]:
+    """One line per fitted element: model, parameters +- std, band, weighting, quality."""
+    attrs = e.get("attrs") or {}
+    out = [f"/fit: {len(e['members'])} fitted element(s), created {attrs.get('created', '?')}"]
+    if attrs.get("settings"):
+        out.append(f"    settings: {_kv(attrs['settings'])}")
+    for name, sub in e["members"].items():
+        a = (sub.get("attrs") or {}) if isinstance(sub, dict) else {}
+        if "form" not in a:
+            out += _generic_lines(name, sub, "    ")
+            continue
+        params = " ".join(f"{k}={p['value']:.4g}±{p['std']:.2g}"
+                          for k, p in (a.get("params") or {}).items())
+        band = a.get("band") or [float("nan")] * 2
+        chi2 = a.get("chi2")
+        chi = "-" if chi2 is None or chi2 != chi2 else f"{chi2:.3g} ({a.get('verdict', '?')})"
+        out.append(
+            f"    {name}: {a['form']} (order {a.get('order', '?')}): {params}; band"
+            f" {band[0]:.3g}-{band[1]:.3g} Hz ({a.get('band_rule', '?')}), weighting"
+            f" {a.get('weighting', '?')}, ARE {a.get('are', float('nan')):.2%},"
+            f" MRE {a.get('mre', float('nan')):.2%}, chi2 {chi}"
+        )
+    for name, reason in (attrs.get("skipped") or {}).items():
+        out.append(f"    {name}: not fitted: {reason}")
     return out
 
 

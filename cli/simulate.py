@@ -101,6 +101,22 @@ def _print_simulation(sim: dict[str, Any]) -> None:
             f"contacts per commanded touch: master {cpt['master']}, slave {cpt['slave']}",
             f"simulated in {timing['wall_s']:.2f} s ({timing['realtime_ratio']:.0f}x real time)",
         ]
+        integ = sim.get("integration", {}).get(env)
+        if integ:
+            rel = integ["energy_drift_relative"]
+            lines.append(
+                f"energy-balance drift of the integration ({integ['substeps']} ode3 steps per "
+                f"period): master {rel['master']:.2g}, slave {rel['slave']:.2g} of the energy "
+                "moved" + ("" if integ["energy_drift_ok"] else
+                           " - TOO LARGE: raise integrator.substeps in the scenario")
+            )
+            if env == "holonomic":
+                cv, cr = integ["max_constraint_violation_m"], integ["max_constraint_rate_m_s"]
+                lines.append(
+                    f"constraint drift while it holds (lambda > 0): max |c| master "
+                    f"{_fmt(cv['master'], 'm')}, slave {_fmt(cv['slave'], 'm')}; max |cdot| "
+                    f"master {1e3 * cr['master']:.3g} mm/s, slave {1e3 * cr['slave']:.3g} mm/s"
+                )
         for line in lines:
             console.print("  " + line, highlight=False, markup=False)
     console.print("  " + _ERROR_LEGEND, highlight=False, markup=False)

@@ -114,11 +114,12 @@ def tune(
 ) -> None:
     """Design each joint's controller C(s) = k (s/wz+1)/(s/wp+1) (s+wi)/s 1/(s/wlp+1).
 
-    The open loop L = H C crosses 0 dB at --bandwidth exactly (on the data it is designed
-    on) with the --phase-margin target; the same controller is checked on the fitted model
-    (margins, closed-loop poles) and on the FRF (margins, Nyquist count), and sampled at
-    --rate. Results go to /tune/joint<k>. A target that is out of reach, or a controller
-    that does not stabilise its plant, is reported and nothing is saved (exit status 2).
+    The open loop L = H C crosses 0 dB at --bandwidth exactly (on the data
+    it is designed on) with the --phase-margin target; the same controller
+    is checked on the fitted model (margins, closed-loop poles) and on the
+    FRF (margins, Nyquist count), and sampled at --rate. Results go to
+    /tune/joint<k>. A target that is out of reach, or a controller that does
+    not stabilise its plant, is reported and nothing is saved (exit status 2).
     """
     from frfid.tune.design import DesignSpec
     from frfid.tune.evaluate import tune_joint

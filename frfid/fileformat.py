@@ -29,6 +29,7 @@ __all__ = [
     "FORMAT_VERSION",
     "open_for_reading",
     "read_frf",
+    "read_frf_units",
     "read_json_attr",
     "update_file",
     "write_json_attr",
@@ -150,6 +151,22 @@ def _json_default(value: Any) -> Any:
     if isinstance(value, np.generic):
         return value.item()
     raise TypeError(f"not JSON serialisable: {type(value).__name__}")
+
+
+def read_frf_units(path: str | Path) -> str | None:
+    """The ``units`` attr of ``/frf/H`` (e.g. ``"rad/(N m)"``), or None when absent.
+
+    Examples
+    --------
+    >>> read_frf_units("data/slave.h5")  # doctest: +SKIP
+    'rad/(N m)'
+    """
+    with open_for_reading(path) as f:
+        ds = f.get("frf/H")
+        units = None if ds is None else ds.attrs.get("units")
+    if isinstance(units, bytes):
+        units = units.decode()
+    return str(units) if units else None
 
 
 def read_frf(path: str | Path) -> FRF:

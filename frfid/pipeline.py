@@ -278,6 +278,19 @@ def run_simulate(
         "made": inputs.made,
         "metrics": metrics,
         "comparison": comparison_rows(metrics, load_report_results()),
+        # the integrator's checks (engine diagnostics): energy-balance drift, J and as a
+        # fraction of the energy moved; constraint drift max |c|, |cdot| while the
+        # holonomic constraint holds (lambda > 0), m and m/s
+        "integration": {
+            env: {
+                key: dict(zip(("master", "slave"), runs[env].diagnostics[key], strict=True))
+                for key in ("energy_drift_j", "energy_throughput_j", "energy_drift_relative",
+                            "max_constraint_violation_m", "max_constraint_rate_m_s")
+            } | {"energy_drift_ok": runs[env].diagnostics["energy_drift_ok"],
+                 "substeps": runs[env].diagnostics["substeps"],
+                 "integrator": runs[env].diagnostics["integrator"]}
+            for env in envs
+        },
         "timing": {
             env: {"wall_s": w, "realtime_ratio": duration / w if w > 0 else float("inf")}
             for env, w in wall.items()

@@ -136,6 +136,29 @@ def test_multisine_lines_only(tmp_path):
     assert settings["method"] == "multisine" and settings["periods_averaged"] == 7
 
 
+def test_multisine_line_step_and_pink_shaping(tmp_path):
+    out = tmp_path / "ms.h5"
+    res = _run("measure", "--robot", "slave", "--fs", "1000", "--duration", "4",
+               "--excitation-kind", "multisine", "--period", "0.5", "--band", "2", "100",
+               "--line-step", "3", "--shaping", "pink", "--out", out, "--json")
+    assert res.exit_code == 0, res.stderr
+    # Every third line of the 2 Hz grid from 2 Hz: 2, 8, 14, ... <= 100 Hz.
+    np.testing.assert_allclose(read_frf(out).freq_hz, np.arange(2.0, 100.1, 6.0))
+    with h5py.File(out, "r") as f:
+        d = f["experiment/joint1/d"][:500]  # one period (500 samples at 1 kHz)
+    spec = np.abs(np.fft.rfft(d))
+    bins = np.arange(1, 51, 3)  # the excited bins (2 Hz per bin)
+    # Pink: amplitude proportional to 1/sqrt(f), so |D| sqrt(f) is the same on every line
+    # (a periodic record, exact up to rounding); nothing between the lines.
+    np.testing.assert_allclose(spec[bins] * np.sqrt(bins), spec[1], rtol=1e-9)
+    others = np.setdiff1d(np.arange(1, spec.size), bins)
+    assert spec[others].max() < 1e-9 * spec[bins].max()
+    bad = _run("measure", "--robot", "slave", *QUICK, "--excitation-kind", "multisine",
+               "--line-step", "0", "--out", tmp_path / "bad.h5")
+    _assert_user_error(bad, "--line-step: expected an integer >= 1")
+    assert not (tmp_path / "bad.h5").exists()
+
+
 def test_plot_writes_pngs(tmp_path):
     res = _run("measure", "--robot", "master", "--fs", "1000", "--duration", "2",
                "--nperseg", "256", "--out", tmp_path / "m.h5", "--plot", tmp_path / "plots")
@@ -263,6 +286,10 @@ def test_unwritable_out_and_plot_file(tmp_path):
                             "--out", tmp_path / "afile" / "s.h5"), "cannot write")
     _assert_user_error(_run("measure", "--robot", "slave", *QUICK, "--out", tmp_path / "s.h5",
                             "--plot", tmp_path / "afile"), "--plot", "is a file")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["afile"]
+    # A folder that cannot be created fails before the measurement file is written.
+    _assert_user_error(_run("measure", "--robot", "slave", *QUICK, "--out", tmp_path / "s.h5",
+                            "--plot", tmp_path / "afile" / "sub"), "--plot", "cannot create")
     assert sorted(p.name for p in tmp_path.iterdir()) == ["afile"]
 
 

@@ -142,6 +142,11 @@ def test_simulate_json_results_and_plots(setup, tmp_path) -> None:
         assert m["n_touches_commanded"] == 1
         assert run.force_desired.max() == pytest.approx(5.0)
         assert np.any(run.contact & 2)  # the slave did touch the surface
+        # the integrator's checks are printed and stored: the same numbers in both
+        integ = report["integration"][env]
+        assert [integ["energy_drift_j"][r] for r in ("master", "slave")] == \
+            run.diagnostics["energy_drift_j"]
+        assert max(integ["energy_drift_relative"].values()) < 1e-3  # third order, h = 0.5 ms
     pngs = sorted(p.name for p in (tmp_path / "png").iterdir())
     assert len(pngs) == 8 and "holonomic_force_error.png" in pngs
     assert {r["environment"] for r in report["comparison"]} == {"impedance", "holonomic"}

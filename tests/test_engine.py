@@ -219,3 +219,24 @@ def test_parallel_threads_give_the_sequential_numbers(robots, scenario):
     for a, b in zip(seq, par, strict=True):
         np.testing.assert_array_equal(a.slave_pose, b.slave_pose)
         np.testing.assert_array_equal(a.master_force, b.master_force)
+
+
+def test_energy_drift_is_reported_and_converges_at_third_order(robots, scenario):
+    """The engine's energy-balance error (plant.rk3_step) is small beside the energy
+    throughput and falls by ~2^3 per halving of the step on the fitted (smooth, rigid)
+    plants with the holonomic constraint; numba and Python accumulate the same sums."""
+    sc = _contact_scenario(scenario)
+    runs = {sub: _run(robots, dataclasses.replace(sc, substeps=sub), "holonomic",
+                      plant="fitted") for sub in (1, 2)}
+    d1, d2 = (np.abs(runs[s].diagnostics["energy_drift_j"]) for s in (1, 2))
+    assert np.all(np.array(runs[2].diagnostics["energy_throughput_j"]) > 0)
+    # a third-order step of h = 0.5 ms on 1..60 Hz dynamics errs by ~(h w)^3 <= 3e-5 per
+    # unit of energy moved; measured 3.7e-6 here (a bound of 1e-4 catches a broken step)
+    assert max(runs[2].diagnostics["energy_drift_relative"]) < 1e-4
+    assert runs[2].diagnostics["energy_drift_ok"]
+    # 5..11: third order, loose for the contact switch inside the 0.35 s run
+    assert np.all((d1 / d2 > 5.0) & (d1 / d2 < 11.0)), d1 / d2
+    slow = _run(robots, dataclasses.replace(sc, substeps=2), "holonomic", plant="fitted",
+                use_numba=False)
+    np.testing.assert_allclose(slow.diagnostics["energy_drift_j"],
+                               runs[2].diagnostics["energy_drift_j"], rtol=1e-6, atol=1e-18)

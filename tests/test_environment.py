@@ -129,3 +129,52 @@ def test_contact_is_unilateral_and_released_above_the_layer():
     assert out[0, 1] == 1 and out[-1, 1] == 0
     left = np.argmax(out[:, 1] == 0)
     assert out[left, 2] > 1e-4 and out[left - 1, 2] <= 1e-4
+
+
+def _rigid_slave_from_rest(h, steps, u, K=2.0, tau=0.1):
+    """Fitted rigid joints K/(s(tau s+1)) under constant torques u, far from the surface."""
+    robot = load_robot("slave")
+    pa = plant_arrays(robot, [([K], [tau, 1.0, 0.0])] * 3, "fitted")
+    x = np.stack([rest_state(pa.A[i], pa.C[i], 0.1) for i in range(3)])
+    env = np.array([-10.0, 1e4, 20.0, 0.0, 50.0, 50.0, 1e-4])  # surface out of reach
+    rs = np.array([0.0, 0.0, 1.0, 0.0, 0.0, 0.0])
+    nx = x.shape[1]
+    k1, k2, k3, xt = (np.zeros((3, nx)) for _ in range(4))
+    work = np.zeros((7, 3))
+    work[4] = 1e9
+    for _ in range(steps):
+        rk3_step(x, u, h, pa.A, pa.B, pa.C, pa.CA, pa.CA2, pa.CAB, pa.coupling, pa.coulomb,
+                 pa.friction_velocity, pa.kin_model, pa.kin_params, 0, 0, env,
+                 k1, k2, k3, xt, work, rs)
+    qd = np.einsum("ij,ij->i", pa.CA, x)
+    return qd, rs
+
+
+def test_energy_balance_of_a_rigid_joint_against_the_analytic_solution():
+    """From rest under a constant torque u: qdot = K u (1 - e^{-t/tau}) exactly, so the
+    kinetic energy V = sum tau/(2K) qdot^2 and the integrated power balance
+    int (u qdot - qdot^2/K) dt are known in closed form; the accumulated drift is
+    V_numerical - int(power, the method's stages) and converges at third order."""
+    K, tau, T = 2.0, 0.1, 0.5
+    u = np.array([0.5, -1.0, 0.25])
+    qd_exact = K * u * (1 - np.exp(-T / tau))
+    v_exact = np.sum(tau / (2 * K) * qd_exact**2)
+    # int_0^T u qd - qd^2/K dt with qd = K u (1 - e^-t/tau), term by term
+    e, e2 = np.exp(-T / tau), np.exp(-2 * T / tau)
+    i1 = T - tau * (1 - e)  # int (1 - e^-t/tau)
+    i2 = T - 2 * tau * (1 - e) + tau / 2 * (1 - e2)  # int (1 - e^-t/tau)^2
+    work_exact = np.sum(K * u**2 * i1 - K * u**2 * i2)
+    assert work_exact == pytest.approx(v_exact, rel=1e-12)  # the identity itself
+    drifts = []
+    for h in (1e-3, 5e-4):
+        qd, rs = _rigid_slave_from_rest(h, int(round(T / h)), u, K, tau)
+        np.testing.assert_allclose(qd, qd_exact, rtol=1e-6)
+        v_num = np.sum(tau / (2 * K) * qd**2)  # 1/G = tau/K: V is the kinetic energy
+        # V - drift is the method's quadrature of the power: both near the exact value
+        assert v_num - rs[4] == pytest.approx(work_exact, rel=1e-6)
+        assert abs(rs[4]) < 1e-6 * v_exact
+        assert rs[5] == pytest.approx(v_exact, rel=1e-6)  # monotone spin-up: |V'| = V'
+        drifts.append(abs(rs[4]))
+    # third order: halving h divides the drift by about 2^3 (6..10 allows for the
+    # higher-order terms at h tau^-1 = 0.01)
+    assert 6.0 < drifts[0] / drifts[1] < 10.0

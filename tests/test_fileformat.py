@@ -7,7 +7,14 @@ import numpy as np
 import pytest
 
 from frfid.errors import FrfidError
-from frfid.fileformat import read_frf, read_json_attr, update_file, write_json_attr, write_new_file
+from frfid.fileformat import (
+    read_frf,
+    read_frf_units,
+    read_json_attr,
+    update_file,
+    write_json_attr,
+    write_new_file,
+)
 
 
 def _fill_frf(f: h5py.File, n_freq: int = 4) -> None:
@@ -73,3 +80,13 @@ def test_not_hdf5(tmp_path) -> None:
     path.write_text("hello")
     with pytest.raises(FrfidError, match="not an HDF5 file"):
         read_frf(path)
+
+
+def test_read_frf_units(tmp_path) -> None:
+    def with_units(f: h5py.File) -> None:
+        _fill_frf(f)
+        f["frf/H"].attrs["units"] = "rad/(N m)"
+
+    assert read_frf_units(write_new_file(tmp_path / "u.h5", with_units)) == "rad/(N m)"
+    assert read_frf_units(write_new_file(tmp_path / "n.h5", _fill_frf)) is None
+    assert read_frf_units(write_new_file(tmp_path / "e.h5", lambda f: None)) is None

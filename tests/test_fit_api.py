@@ -252,6 +252,16 @@ def test_bad_options(kwargs: dict, match: str) -> None:
         fit_frf(F_HZ, joint(1.0, 0.1), **kwargs)
 
 
+@pytest.mark.parametrize("part", [np.abs, np.real])
+def test_real_valued_H_is_refused(part) -> None:
+    # A magnitude (or real part) saved without its phase cannot be fitted; it used to
+    # crash the stable parametrisation with an IndexError.
+    with pytest.raises(FrfidError, match="H: expected complex values"):
+        fit_frf(F_HZ, part(joint(1.0, 0.1)))
+    with pytest.raises(FrfidError, match="H: expected complex values"):
+        fit_frf(F_HZ, part(joint(1.0, 0.1)).astype(complex))
+
+
 def test_bad_arrays() -> None:
     with pytest.raises(FrfidError, match="H: expected shape"):
         fit_frf(F_HZ, np.ones(3))

@@ -140,6 +140,17 @@ def test_user_mistakes_leave_the_file_unchanged(
     assert path.read_bytes() == raw
 
 
+def test_plot_into_a_file_is_refused_before_any_work(tmp_path: Path) -> None:
+    path = make_file(tmp_path / "x.h5")
+    raw = path.read_bytes()
+    (tmp_path / "notes.txt").write_text("keep")
+    assert_user_error(run(path, "--plot", tmp_path / "notes.txt"), "--plot", "expected a folder")
+    assert path.read_bytes() == raw and (tmp_path / "notes.txt").read_text() == "keep"
+    result = run(path, "--plot", tmp_path / "notes.txt" / "sub")  # cannot be created
+    assert_user_error(result, "--plot", "cannot create the folder")
+    assert path.read_bytes() == raw
+
+
 def test_nan_line_is_reported(tmp_path: Path) -> None:
     path = make_file(tmp_path / "x.h5", nan_line=10)
     raw = path.read_bytes()
@@ -174,3 +185,30 @@ def test_help_explains_units() -> None:
     assert result.exit_code == 0
     for word in ("--fmin", "Hz", "--order", "--integrators", "--delay", "--all", "--plot"):
         assert word in result.stdout
+
+
+def test_master_fit_says_the_flexible_mode_is_left_out(master_h5: Path, tmp_path: Path) -> None:
+    # The built-in master's first anti-resonances lie at 24-45 Hz (robot file): the default
+    # joint-model band must stop below them and the table must say so, with the misfit above.
+    import shutil
+
+    path = Path(shutil.copy(master_h5, tmp_path / "master.h5"))
+    result = run(path)
+    assert result.exit_code == 0, result.stderr
+    out = " ".join(result.stdout.split())
+    for k in (1, 2, 3):
+        assert f"note: joint{k}: the FRF shows a flexible mode" in out
+    assert "above the band the model misses by ARE" in out
+
+
+def test_show_summarises_the_fit_per_joint(tmp_path: Path) -> None:
+    path = make_file(tmp_path / "x.h5")
+    fitted = json.loads(run(path, "--json").stdout)["fits"]
+    result = runner.invoke(app, ["show", str(path)])
+    assert result.exit_code == 0, result.stderr
+    lines = [ln for ln in result.stdout.splitlines() if ln.strip().startswith("joint")]
+    assert len(lines) == 3
+    for line, fit in zip(lines, fitted, strict=True):
+        K = fit["params"]["K"]
+        # the stored values, printed to 4 significant digits
+        assert f"K={K['value']:.4g}±{K['std']:.2g}" in line and "chi2" in line

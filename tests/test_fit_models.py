@@ -57,6 +57,17 @@ def test_theta_round_trip_of_a_stable_model() -> None:
     np.testing.assert_allclose(back.num, coef.num, rtol=1e-12)
 
 
+def test_theta_of_a_shortened_start_keeps_every_parameter() -> None:
+    # A start whose top coefficient vanished (den [1] for a one-pole structure) is the
+    # same polynomial as [1, 0]: it maps to a full theta, i.e. a very far stable pole.
+    st = ModelStructure(0, 2, 1)
+    theta = coefficients_to_theta(Coefficients([2.0], [1.0]), st)
+    assert theta.size == st.n_params
+    back = theta_to_coefficients(theta, st)
+    assert back.den.size == 2 and 0 < back.den[1] < 1e-12
+    np.testing.assert_allclose(back.num, [2.0])
+
+
 def test_theta_reflects_unstable_roots_keeping_the_magnitude() -> None:
     den = np.array([1.0, -0.2, 1.0])  # poles with positive real part
     st = ModelStructure(0, 2, 0)

@@ -75,6 +75,12 @@ def test_bezier_shape_is_used():
         (("duration_s = 1.0", "duration_s = 0.0"), "trajectory.segments[0].duration_s"),
         (("kp = [1.0, 1.0, 1.0]", "kp = [1.0, 1.0]"), "operator_position.kp"),
         (("cycles = 1", "cycles = 2"), "trajectory.segments"),
+        # a misspelt optional key is an error, not silently the default
+        (("damping_n_s_per_m = 10.0", "damping_n_s_per_m = 10.0\ndampin = 1.0"),
+         "impedance.dampin: unknown key"),
+        (("dy_m = 0.01", "dy_m = 0.01\nforce = 3.0"), "trajectory.segments[0].force: unknown"),
+        (("[gains.impedance.slave_force]\nkp = 0.1", "[gains.impedance.slave_force]\nkp = 0.1\n"
+          "feedfoward = 1.0"), "gains.impedance.slave_force.feedfoward: unknown"),
     ],
 )
 def test_bad_fields_are_named(change, field):

@@ -169,7 +169,11 @@ def fit_frf(
         raise FrfidError(f"{where}: freq: expected a 1-D array of positive frequencies in Hz")
     if np.any(np.diff(freq_hz) <= 0):
         raise FrfidError(f"{where}: freq: expected strictly increasing frequencies (Hz)")
-    H = _vector("H", H, F, where).astype(complex)
+    H = _vector("H", H, F, where)
+    if not np.iscomplexobj(H) or not np.any(H.imag):
+        # A real-valued "FRF" is a magnitude (or a real part) saved without its phase.
+        raise FrfidError(f"{where}: H: expected complex values (magnitude and phase), got real")
+    H = H.astype(complex)
     if not (np.isfinite(known_delay_s) and known_delay_s >= 0):
         raise FrfidError(f"{where}: known delay: expected a non-negative time in s")
     H = H * np.exp(2j * np.pi * freq_hz * known_delay_s)

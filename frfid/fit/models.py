@@ -282,6 +282,12 @@ def coefficients_to_theta(coef: Coefficients, structure: ModelStructure) -> np.n
     Layout: numerator (free coefficients, or ``[gain, factor logs]`` with
     ``minimum_phase``), denominator factor logs, then ``sqrt(T)`` with a delay.
     """
+    # A start whose top coefficients vanished exactly may come back shortened: pad with
+    # zeros (the same polynomial) so every factor keeps its parameters.
+    coef = Coefficients(
+        _pad(coef.num, structure.num_order + 1), _pad(coef.den, structure.n_free_den + 1),
+        coef.delay,
+    )
     if structure.minimum_phase:
         gain = coef.num[0]
         if gain == 0:
@@ -293,6 +299,11 @@ def coefficients_to_theta(coef: Coefficients, structure: ModelStructure) -> np.n
     if structure.delay:
         parts.append(np.array([np.sqrt(max(coef.delay, 0.0))]))
     return np.concatenate(parts)
+
+
+def _pad(poly_asc: np.ndarray, size: int) -> np.ndarray:
+    poly_asc = np.asarray(poly_asc, dtype=float)
+    return np.pad(poly_asc, (0, max(size - poly_asc.size, 0)))
 
 
 def theta_to_coefficients(theta: np.ndarray, structure: ModelStructure) -> Coefficients:

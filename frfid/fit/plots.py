@@ -17,6 +17,7 @@ def plot_fit(
     H: np.ndarray,
     H_std: np.ndarray | None,
     path: str | Path,
+    units: str | None = None,
 ) -> Path:
     """Write one PNG: magnitude and phase of data and model, and the residual magnitude.
 
@@ -32,6 +33,8 @@ def plot_fit(
         Drawn as a shaded band |H| +- H_std and, in the residual panel, as the noise level.
     path : str or Path
         The PNG to write (its folder is created).
+    units : str, optional
+        Units of H for the magnitude axis label (the ``units`` attr of ``/frf/H``).
 
     Returns
     -------
@@ -69,9 +72,9 @@ def plot_fit(
     chi = "" if q.chi2 is None else f", chi2 {q.chi2:.2f} ({q.verdict})"
     ax_m.set_title(f"{result.name}: {result.structure.form}\nband {lo_hz:.3g}-{hi_hz:.3g} Hz"
                    f" (shaded), ARE {q.are:.2%}, MRE {q.mre:.2%}{chi}", fontsize=9)
-    ax_m.set_ylabel("|H|")
+    ax_m.set_ylabel(f"|H| ({units})" if units else "|H|")
     ax_p.set_ylabel("phase (deg)")
-    ax_r.set_ylabel("residual magnitude")
+    ax_r.set_ylabel(f"residual magnitude ({units})" if units else "residual magnitude")
     ax_r.set_xlabel("frequency (Hz)")
     ax_m.legend(fontsize=8)
     ax_r.legend(fontsize=8)
@@ -91,10 +94,14 @@ def plot_file_fits(fits, frf, folder: str | Path) -> list[Path]:
         The FRF the fits came from.
     folder : str or Path
     """
+    from frfid.fileformat import read_frf_units
+
     folder = Path(folder)
+    units = read_frf_units(fits.path)
     paths = []
     for res in fits.results:
         i, j = res.element
         std = None if frf.H_std is None else frf.H_std[i, j, :]
-        paths.append(plot_fit(res, frf.freq_hz, frf.H[i, j, :], std, folder / f"{res.name}.png"))
+        paths.append(plot_fit(res, frf.freq_hz, frf.H[i, j, :], std, folder / f"{res.name}.png",
+                              units))
     return paths

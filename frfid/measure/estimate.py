@@ -70,7 +70,7 @@ __all__ = [
 DEFAULT_SEGMENT_S = 4.0  # target segment length for the default nperseg, s
 MIN_SEGMENTS = 8  # the default nperseg leaves at least this many (50 %-overlapping) segments
 MIN_NPERSEG = 16
-MAX_CHUNK_VALUES = 2**25  # samples transformed per rfft call in cross_spectra (256 MB)
+MAX_CHUNK_VALUES = 2**21  # samples transformed per rfft call in cross_spectra (16 MB)
 
 
 @dataclass(frozen=True)
@@ -336,8 +336,10 @@ def cross_spectra(
     win = signal.get_window(settings.window, nperseg)
     segs = np.lib.stride_tricks.sliding_window_view(x, nperseg, axis=-1)[..., ::step, :]
     n_seg = segs.shape[-2]
-    # Segments are transformed in chunks of at most MAX_CHUNK_VALUES samples (all of the
-    # benchmark's 3 x 7 x 400k samples at once) so that long records keep memory bounded.
+    # Segments are transformed in chunks of at most MAX_CHUNK_VALUES samples: memory stays
+    # bounded, and 16 MB blocks are reused by the allocator instead of being page-faulted
+    # in afresh (a fresh process estimated 3 x 7 x 400k samples in 2.1 s in one chunk,
+    # 1.0 s in 16 MB chunks; a warm one in 0.64 s and 0.79 s).
     per_seg = max(1, int(np.prod(segs.shape[:-2])) * nperseg)
     chunk = max(1, MAX_CHUNK_VALUES // per_seg)
     G = np.zeros((x.shape[0], nperseg // 2 + 1, x.shape[1], x.shape[1]), complex)

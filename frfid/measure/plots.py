@@ -33,6 +33,7 @@ def plot_frf(
     labels: list[str] | None = None,
     input_labels: list[str] | None = None,
     band_hz: tuple[float, float] | None = None,
+    units: str | None = None,
 ) -> list[Path]:
     """Write Bode and coherence plots of an FRF matrix as PNG.
 
@@ -57,6 +58,8 @@ def plot_frf(
     band_hz : (float, float), optional
         Plot only the lines in this band, Hz (e.g. the excited band: outside it the
         estimate is noise).
+    units : str, optional
+        Units of H for the magnitude axis label, e.g. ``"rad/(N m)"``.
 
     Returns
     -------
@@ -93,7 +96,7 @@ def plot_frf(
     files = [out / f"{prefix}bode.png", out / f"{prefix}coherence.png"]
     panels = [[f"{outs[i]} / {ins[j]}" for j in range(n_in)] for i in range(n_out)]
 
-    fig = _bode_figure(plt, frf, reference, panels, title)
+    fig = _bode_figure(plt, frf, reference, panels, title, units)
     fig.savefig(files[0], dpi=110)
     plt.close(fig)
 
@@ -108,7 +111,7 @@ def _log_x(f: np.ndarray) -> bool:
     return f[-1] / max(f[0], 1e-300) >= 20
 
 
-def _bode_figure(plt, frf: FRF, reference, panels, title):  # noqa: ANN001, ANN202
+def _bode_figure(plt, frf: FRF, reference, panels, title, units=None):  # noqa: ANN001, ANN202
     from matplotlib.ticker import NullLocator
 
     n_out, n_in = frf.shape
@@ -150,7 +153,7 @@ def _bode_figure(plt, frf: FRF, reference, panels, title):  # noqa: ANN001, ANN2
             ax_m.tick_params(labelbottom=False, labelsize=7)
             ax_p.tick_params(labelsize=7)
             if j == 0:
-                ax_m.set_ylabel("|H|", fontsize=8)
+                ax_m.set_ylabel(f"|H| ({units})" if units else "|H|", fontsize=8)
                 ax_p.set_ylabel("phase (deg)", fontsize=8)
             if i == n_out - 1:
                 ax_p.set_xlabel("frequency (Hz)", fontsize=8)

@@ -142,6 +142,7 @@ _OPTION_NAMES = {
     "excitation band_hz": "--band",
     "excitation period_s": "--period",
     "excitation transient_periods": "--transient-periods",
+    "excitation line_step": "--line-step",
 }
 
 
@@ -362,6 +363,7 @@ def measure_record_to_file(
 
 def plot(result: MeasureResult, folder: str | Path) -> list[Path]:
     """Write the Bode and coherence PNGs of a run into ``folder`` (``<name>_bode.png``...)."""
+    from frfid.fileformat import read_frf_units
     from frfid.measure.plots import plot_frf
 
     stem = Path(result.path).stem
@@ -374,6 +376,7 @@ def plot(result: MeasureResult, folder: str | Path) -> list[Path]:
         labels=result.labels or None,
         input_labels=result.input_labels or None,
         band_hz=_plot_band(result),
+        units=read_frf_units(result.path),
     )
 
 
@@ -386,9 +389,15 @@ def _plot_band(result: MeasureResult) -> tuple[float, float] | None:
 
 
 def check_plot_folder(folder: str | Path | None) -> None:
-    """Refuse a ``--plot`` folder that cannot be one (an existing file), before any work."""
+    """Refuse a ``--plot`` folder that cannot be one, before any work (creates it if missing)."""
     if folder is not None and Path(folder).exists() and not Path(folder).is_dir():
         raise FrfidError(f"--plot {folder}: is a file; expected a folder for the PNG files")
+    if folder is not None:
+        try:  # created now, so that a folder that cannot exist fails before any file is written
+            Path(folder).mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            msg = f"--plot {folder}: cannot create the folder ({exc.strerror})"
+            raise FrfidError(msg) from None
 
 
 def _check_target(out: str | Path, force: bool, source: Path | None = None) -> Path:

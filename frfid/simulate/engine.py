@@ -82,6 +82,10 @@ UNREACHABLE = 3
 
 # a contact force beyond this counts as diverged (the scenario's forces are tens of N)
 MAX_FORCE_N = 1e5
+# energy-balance drift (fraction of the energy moved) above which the integration is
+# flagged as too coarse: ode3 at the default 0.5 ms step stays near 1e-5 on the report
+# scenario; 1e-3 means the step is ~5x too long for the plant's fastest modes
+ENERGY_DRIFT_LIMIT = 1e-3
 
 _serial_ik = maybe_jit(_serial3r.inverse_scalar)
 _parallel_ik = maybe_jit(_parallel3.inverse_scalar)
@@ -498,6 +502,10 @@ def run_scenario(
         ``penetration_m`` (master, slave), ``contact_starts``
         (master, slave, counted at the integration steps), ``contacts_per_touch``,
         ``max_constraint_rate_m_s`` (max |cdot| while the constraint holds),
+        ``energy_drift_j``, ``energy_throughput_j`` and ``energy_drift_relative``
+        (master, slave: the integrator's energy balance error, see
+        :func:`frfid.simulate.plant.rk3_step`), ``energy_drift_ok`` (relative drift
+        <= ``ENERGY_DRIFT_LIMIT``),
         ``boundary_layer_m``, ``within_boundary_layer``,
         ``wall_time_s``, ``realtime_factor``, ``rate_hz``, ``substeps``, ``plant``,
         ``models``, ``seed``, ``numba``.
@@ -564,8 +572,9 @@ def run_scenario(
     env_mode = ENV_HOLONOMIC if environment == "holonomic" else ENV_IMPEDANCE
     st = np.array([0.0, 0.0, 0.0, 0.0, qs0[0], qs0[1], qs0[2]])
     # per robot: stored derivative valid, its force, height and vertical rate at the state
-    rsm = np.array([0.0, 0.0, kin_m.forward(q_op[0])[1], 0.0])
-    rss = np.array([0.0, 0.0, kin_s.forward(qs0)[1], 0.0])
+    # ... and the energy drift and throughput accumulators, J (see plant.rk3_step)
+    rsm = np.array([0.0, 0.0, kin_m.forward(q_op[0])[1], 0.0, 0.0, 0.0])
+    rss = np.array([0.0, 0.0, kin_s.forward(qs0)[1], 0.0, 0.0, 0.0])
     diag = np.zeros(8)
     out_qm = np.zeros((n, 3))
     out_qs = np.zeros((n, 3))
@@ -613,6 +622,11 @@ def run_scenario(
         "contact_starts": [int(diag[4]), int(diag[5])],
         "contacts_per_touch": _contacts_per_touch(t, out_contact, traj.events),
         "max_constraint_rate_m_s": [float(diag[6]), float(diag[7])],
+        "energy_drift_j": [float(rsm[4]), float(rss[4])],
+        "energy_throughput_j": [float(rsm[5]), float(rss[5])],
+        "energy_drift_relative": [_ratio(rsm[4], rsm[5]), _ratio(rss[4], rss[5])],
+        "energy_drift_ok": bool(max(_ratio(rsm[4], rsm[5]), _ratio(rss[4], rss[5]))
+                                <= ENERGY_DRIFT_LIMIT),
         "boundary_layer_m": bl,
         "within_boundary_layer": bool(environment != "holonomic" or max(diag[0], diag[1]) <= bl),
         "wall_time_s": wall,
@@ -634,6 +648,10 @@ def run_scenario(
         contact=out_contact, diagnostics=diagnostics,
         events={k_: [v for v in vals if v <= t[-1]] for k_, vals in traj.events.items()},
     )
+
+
+def _ratio(drift: float, throughput: float) -> float:
+    return float(abs(drift) / throughput) if throughput > 0 else 0.0
 
 
 def _contacts_per_touch(t: np.ndarray, contact: np.ndarray, events: dict) -> list[list[int]]:

@@ -439,6 +439,39 @@ def robot_rates(
     return F, y, ydot
 
 
+@maybe_jit(inline=True)
+def _energy_stages(x, k1, k2, k3, h, CA, CAB):
+    """V(x) and dV/dt at the three Bogacki-Shampine stages (see :func:`rk3_step`), J, W.
+
+    Stage states x, x + h/2 k1, x + 3h/4 k2 with derivatives k1, k2, k3.
+    """
+    n, nx = x.shape
+    v0 = 0.0
+    p1 = 0.0
+    p2 = 0.0
+    p3 = 0.0
+    for i in range(n):
+        qd1 = 0.0
+        qd2 = 0.0
+        qd3 = 0.0
+        a1 = 0.0
+        a2 = 0.0
+        a3 = 0.0
+        for j in range(nx):
+            c = CA[i, j]
+            qd1 += c * x[i, j]
+            qd2 += c * (x[i, j] + 0.5 * h * k1[i, j])
+            qd3 += c * (x[i, j] + 0.75 * h * k2[i, j])
+            a1 += c * k1[i, j]
+            a2 += c * k2[i, j]
+            a3 += c * k3[i, j]
+        v0 += 0.5 * qd1 * qd1 / CAB[i]
+        p1 += qd1 * a1 / CAB[i]
+        p2 += qd2 * a2 / CAB[i]
+        p3 += qd3 * a3 / CAB[i]
+    return v0, p1, p2, p3
+
+
 @maybe_jit
 def rk3_step(
     x, u, h, A, B, C, CA, CA2, CAB, M, coul, vf, model, p, env_mode, active, env,
@@ -457,10 +490,22 @@ def rk3_step(
     left in ``k1`` for the next step, which reuses it unless the torques changed (the
     caller sets ``rs[0] = 0``) or the touching state changes.
 
+    Energy balance (when ``rs`` has 6 entries): the joint energy
+    V(x) = sum_i qdot_i^2 / (2 G_i) (G_i = C_i A_i B_i, so 1/G_i is the joint's
+    high-frequency inertia, kg m^2; for a fitted K/(s(tau s+1)) it is tau/K and V is the
+    kinetic energy) obeys dV/dt = sum_i qdot_i qddot_i / G_i = (power of the torques, the
+    friction and the environment) - (power absorbed by the joint model: the viscous
+    damping qdot^2/K for a rigid joint). ``rs[4]`` accumulates the drift
+    (V(x_end) - V(x_start)) - h (2/9 V'_1 + 1/3 V'_2 + 4/9 V'_3), the change of V minus
+    the power balance integrated with the method's own stages (zero for the exact
+    solution; O(h^3) over a run); ``rs[5]`` accumulates h sum b_i |V'_i| (J), the energy
+    throughput it is to be compared with.
+
     Parameters
     ----------
-    rs : ndarray, shape (4,)
-        In/out: k1 valid (1/0), force in k1 (N), height y (m) and ydot (m/s) at x.
+    rs : ndarray, shape (4,) or (6,)
+        In/out: k1 valid (1/0), force in k1 (N), height y (m) and ydot (m/s) at x;
+        optionally the energy drift and throughput (J, accumulated).
 
     Returns
     -------
@@ -498,9 +543,16 @@ def rk3_step(
             xt[i, j] = x[i, j] + 0.75 * h * k2[i, j]
     robot_rates(xt, u, A, B, C, CA, CA2, CAB, M, coul, vf, model, p, env_mode, touching, env,
                 k3, work)
+    track_energy = rs.shape[0] >= 6
+    if track_energy:
+        v0, p1, p2, p3 = _energy_stages(x, k1, k2, k3, h, CA, CAB)
     for i in range(n):
         for j in range(nx):
             x[i, j] += h * (2.0 / 9.0 * k1[i, j] + 1.0 / 3.0 * k2[i, j] + 4.0 / 9.0 * k3[i, j])
+    if track_energy:
+        v1 = _energy_stages(x, k1, k2, k3, 0.0, CA, CAB)[0]
+        rs[4] += (v1 - v0) - h * (2.0 / 9.0 * p1 + 1.0 / 3.0 * p2 + 4.0 / 9.0 * p3)
+        rs[5] += h * (2.0 / 9.0 * abs(p1) + 1.0 / 3.0 * abs(p2) + 4.0 / 9.0 * abs(p3))
     F_end, y_end, ydot_end = robot_rates(
         x, u, A, B, C, CA, CA2, CAB, M, coul, vf, model, p, env_mode, touching, env, k1, work
     )

@@ -324,13 +324,18 @@ _MISSING: Any = object()
 class _Table:
     """Typed access to a TOML table; every error names ``file: table.key``."""
 
-    def __init__(self, doc: dict, source: str, prefix: str = "") -> None:
+    def __init__(self, doc: dict, source: str, prefix: str = "",
+                 seen: dict | None = None) -> None:
         self.doc, self.source, self.prefix = doc, source, prefix
+        # keys read so far, per table (shared with sub-tables): see unknown_key()
+        self.seen = {} if seen is None else seen
+        self.seen.setdefault(id(doc), (prefix, doc, set()))
 
     def where(self, key: str) -> str:
         return f"{self.source}: {self.prefix}{key}"
 
     def get(self, key: str, default: Any = _MISSING) -> Any:
+        self.seen[id(self.doc)][2].add(key)
         if key in self.doc:
             return self.doc[key]
         if default is _MISSING:
@@ -341,7 +346,21 @@ class _Table:
         val = self.get(key)
         if not isinstance(val, dict):
             raise FrfidError(f"{self.where(key)}: expected a table")
-        return _Table(val, self.source, f"{self.prefix}{key}.")
+        return _Table(val, self.source, f"{self.prefix}{key}.", self.seen)
+
+    def row(self, rec: dict, prefix: str) -> _Table:
+        """A table from an array of tables, tracked like :meth:`sub`."""
+        return _Table(rec, self.source, prefix, self.seen)
+
+    def check_unknown(self) -> None:
+        """Reject a key no parser asked for (a misspelt optional key is not ignored)."""
+        for prefix, doc, used in self.seen.values():
+            extra = sorted(set(doc) - used)
+            if extra:
+                raise FrfidError(
+                    f"{self.source}: {prefix}{extra[0]}: unknown key (expected one of "
+                    f"{', '.join(sorted(used))})"
+                )
 
     def num(self, key: str, default: Any = _MISSING, lo: float | None = None,
             strict: bool = False) -> float:
@@ -417,7 +436,7 @@ def _parse_segments(doc: _Table, start: tuple, surface_y: float, x_start: float)
     prev = start
     _check_shape(default_shape, traj.where("shape"))
     for i, rec in enumerate(records):
-        r = _Table(rec, doc.source, f"trajectory.segments[{i}].")
+        r = doc.row(rec, f"trajectory.segments[{i}].")
         shape = r.get("shape", default_shape)
         _check_shape(shape, r.where("shape"))
         event = r.get("event", "")
@@ -473,7 +492,7 @@ def parse_scenario(text: str, source: str = "<string>") -> Scenario:
     imc = doc.sub("internal_model")
     integ = doc.sub("integrator")
     gains = doc.sub("gains")
-    return Scenario(
+    scenario = Scenario(
         name=str(doc.get("name", Path(source).stem)),
         description=str(doc.get("description", "")),
         surface_y_m=y_e,
@@ -501,3 +520,5 @@ def parse_scenario(text: str, source: str = "<string>") -> Scenario:
         source=source,
         source_text=text,
     )
+    doc.check_unknown()
+    return scenario

@@ -22,17 +22,23 @@ def _grid_hz(r: TuneResult) -> np.ndarray:
     return np.logspace(np.log10(lo), np.log10(hi), 2000)
 
 
-def _mark_margins(ax_m, ax_p, m: LoopMargins, color: str) -> None:
+def _mark_margins(ax_m, ax_p, m: LoopMargins, color: str, ha: str = "left") -> None:
+    # ha: the model's labels go left of their arrows and the FRF's right, so that the two
+    # (usually close) values do not print over each other
+    pad = " " if ha == "left" else ""
+    tail = "" if ha == "left" else " "
     for fc, pm in zip(m.crossovers_hz, m.phase_margins_deg, strict=True):
         ax_m.plot(fc, 0, "o", color=color, ms=5)
         ax_p.annotate("", xy=(fc, -180 + pm), xytext=(fc, -180),
                       arrowprops={"arrowstyle": "<->", "color": color})
-        ax_p.text(fc, -180 + pm / 2, f" PM {pm:.1f}", color=color, fontsize=7, va="center")
+        ax_p.text(fc, -180 + pm / 2, f"{pad}PM {pm:.1f}{tail}", color=color, fontsize=7,
+                  va="center", ha=ha)
     for fp, gm in zip(m.phase_crossovers_hz, m.gain_margins_db, strict=True):
         ax_p.plot(fp, -180, "s", color=color, ms=4)
         ax_m.annotate("", xy=(fp, -gm), xytext=(fp, 0),
                       arrowprops={"arrowstyle": "<->", "color": color})
-        ax_m.text(fp, -gm / 2, f" GM {gm:.1f}", color=color, fontsize=7, va="center")
+        ax_m.text(fp, -gm / 2, f"{pad}GM {gm:.1f}{tail}", color=color, fontsize=7,
+                  va="center", ha=ha)
 
 
 def plot_tune(result: TuneResult, path: str | Path) -> Path:
@@ -96,10 +102,11 @@ def plot_tune(result: TuneResult, path: str | Path) -> Path:
         ax_s.semilogx(f, 20 * np.log10(np.abs(T)), t_style, color=color, alpha=0.5,
                       label=f"|T| {label}", **kw)
         if m is not None:
-            _mark_margins(ax_m, ax_p, m, color)
+            _mark_margins(ax_m, ax_p, m, color, "right" if label == "model" else "left")
             ax_s.plot(m.peak_sensitivity_hz, m.modulus_margin_db, "v", color=color, ms=6)
             ax_s.text(m.peak_sensitivity_hz, m.modulus_margin_db,
-                      f"  peak|S| {m.modulus_margin_db:.2f} dB", color=color, fontsize=7)
+                      f"  peak|S| {label} {m.modulus_margin_db:.2f} dB", color=color,
+                      fontsize=7, va="bottom" if label == "model" else "top")
             ax_n.add_patch(plt.Circle((-1, 0), 10 ** (-m.modulus_margin_db / 20), fill=False,
                                       ls="--", color=color, lw=1))
         ax_n.plot(L.real, L.imag, style, color=color, label=f"L on {label}", **kw)
