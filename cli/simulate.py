@@ -149,6 +149,13 @@ def _print_simulation(sim: dict[str, Any]) -> None:
         "0s and 1s (data/report_results.toml quotes the text and the other readings)",
         highlight=False, markup=False,
     )
+    if not sim.get("report_scenario", True):
+        console.print(
+            f"  note: scenario {sim['scenario']} is not the report's (built-in 'report'): "
+            "the report's figures and the targets refer to that scenario and are shown "
+            "for orientation only",
+            highlight=False, markup=False,
+        )
     files = sim["files"]
     console.print(f"results: {files['results']}", highlight=False, markup=False)
     if files["plots"]:

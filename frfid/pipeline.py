@@ -278,6 +278,8 @@ def run_simulate(
         "made": inputs.made,
         "metrics": metrics,
         "comparison": comparison_rows(metrics, load_report_results()),
+        # the report's figures and the targets belong to the built-in scenario
+        "report_scenario": scen.source == "report.toml",
         # the integrator's checks (engine diagnostics): energy-balance drift, J and as a
         # fraction of the energy moved; constraint drift max |c|, |cdot| while the
         # holonomic constraint holds (lambda > 0), m and m/s

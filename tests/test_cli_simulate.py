@@ -150,6 +150,7 @@ def test_simulate_json_results_and_plots(setup, tmp_path) -> None:
     pngs = sorted(p.name for p in (tmp_path / "png").iterdir())
     assert len(pngs) == 8 and "holonomic_force_error.png" in pngs
     assert {r["environment"] for r in report["comparison"]} == {"impedance", "holonomic"}
+    assert report["report_scenario"] is False
 
 
 def test_simulate_table_default_paths_and_replace(setup, tmp_path, monkeypatch) -> None:
@@ -158,6 +159,7 @@ def test_simulate_table_default_paths_and_replace(setup, tmp_path, monkeypatch) 
     res = _run(*args)
     assert res.exit_code == 0, res.stderr
     assert "beside the report" in res.stdout and "2.5 mm" in res.stdout  # the report's figure
+    assert "is not the report's" in res.stdout  # short.toml: the figures are for orientation
     assert "results: results/short.h5" in res.stdout
     assert set(read_results(tmp_path / "results" / "short.h5")) == {"impedance"}
     again = _run(*args, "--seed", "1")
