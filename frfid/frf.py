@@ -10,11 +10,14 @@ analyser is a valid FRF.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
-import control
 import numpy as np
 
 from frfid.errors import FrfidError
+
+if TYPE_CHECKING:  # python-control takes ~0.7 s to import: to_frd imports it when called
+    import control
 
 __all__ = ["FRF"]
 
@@ -83,6 +86,8 @@ class FRF:
         route : {"ps_s", "sens"}
             ``"ps_s"`` for H = PS S^-1 (default), ``"sens"`` for H = (S^-1 - I) C^-1.
         """
+        import control
+
         data = self.H if route == "ps_s" else self.H_sens
         if data is None:
             raise FrfidError(f"FRF: route {route!r} is not available in this FRF")

@@ -23,12 +23,14 @@ import tomllib
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-import control
 import numpy as np
 
 from frfid.errors import FrfidError
+
+if TYPE_CHECKING:  # python-control takes ~0.7 s to import: only the *_tf methods need it
+    import control
 
 __all__ = [
     "BUILTIN_ROBOTS",
@@ -53,13 +55,19 @@ class FlexMode:
     resonance_hz: float
     resonance_damping: float
 
-    def tf(self) -> control.TransferFunction:
-        """Return F(s) as a :class:`control.TransferFunction` (s in rad/s)."""
+    def num_den(self) -> tuple[np.ndarray, np.ndarray]:
+        """F(s) as (num, den), descending powers of s (s in rad/s)."""
         wa = 2 * np.pi * self.antiresonance_hz
         wr = 2 * np.pi * self.resonance_hz
-        num = [1 / wa**2, 2 * self.antiresonance_damping / wa, 1.0]
-        den = [1 / wr**2, 2 * self.resonance_damping / wr, 1.0]
-        return control.tf(num, den)
+        num = np.array([1 / wa**2, 2 * self.antiresonance_damping / wa, 1.0])
+        den = np.array([1 / wr**2, 2 * self.resonance_damping / wr, 1.0])
+        return num, den
+
+    def tf(self) -> control.TransferFunction:
+        """Return F(s) as a :class:`control.TransferFunction` (s in rad/s)."""
+        import control
+
+        return control.tf(*self.num_den())
 
 
 @dataclass(frozen=True)
@@ -115,17 +123,34 @@ class JointDynamics:
         """Encoder quantisation step, rad."""
         return 2 * np.pi / self.encoder_counts_per_rev
 
+    def rigid_num_den(self) -> tuple[np.ndarray, np.ndarray]:
+        """K / (s (tau s + 1)) as (num, den), descending powers of s."""
+        return np.array([self.gain]), np.array([self.tau_s, 1.0, 0.0])
+
+    def linear_num_den(self) -> tuple[np.ndarray, np.ndarray]:
+        """The full linear part (second-order part times the flexible mode) as (num, den)."""
+        num, den = self.rigid_num_den()
+        if self.flex is None:
+            return num, den
+        fnum, fden = self.flex.num_den()
+        return np.polymul(num, fnum), np.polymul(den, fden)
+
     def rigid_tf(self) -> control.TransferFunction:
         """The second-order part K / (s (tau s + 1)), u in N m to y in rad."""
-        return control.tf([self.gain], [self.tau_s, 1.0, 0.0])
+        import control
+
+        return control.tf(*self.rigid_num_den())
 
     def linear_tf(self) -> control.TransferFunction:
         """The full linear part: second-order part times the flexible mode, if any."""
-        h = self.rigid_tf()
-        return h * self.flex.tf() if self.flex is not None else h
+        import control
+
+        return control.tf(*self.linear_num_den())
 
     def controller_tf(self) -> control.TransferFunction:
         """The measurement controller C(s), continuous time."""
+        import control
+
         return control.tf(list(self.controller_num), list(self.controller_den))
 
 
@@ -188,19 +213,17 @@ class Robot:
         """
         freq_hz = np.atleast_1d(np.asarray(freq_hz, dtype=float))
         s = 2j * np.pi * freq_hz
-        diag = np.array([_eval_tf(j.linear_tf(), s) for j in self.joints])  # (n, F)
+        diag = np.array([_eval(*j.linear_num_den(), s) for j in self.joints])  # (n, F)
         return diag[:, None, :] * self.coupling[:, :, None]
 
     def controller_frf(self, freq_hz: np.ndarray) -> np.ndarray:
         """The measurement controllers C_k(j 2 pi f), shape (n, F), N m/rad."""
         s = 2j * np.pi * np.atleast_1d(np.asarray(freq_hz, dtype=float))
-        return np.array([_eval_tf(j.controller_tf(), s) for j in self.joints])
+        return np.array([_eval(j.controller_num, j.controller_den, s) for j in self.joints])
 
 
-def _eval_tf(sys: control.TransferFunction, s: np.ndarray) -> np.ndarray:
-    num = np.asarray(sys.num[0][0], dtype=float)
-    den = np.asarray(sys.den[0][0], dtype=float)
-    return np.polyval(num, s) / np.polyval(den, s)
+def _eval(num: np.ndarray, den: np.ndarray, s: np.ndarray) -> np.ndarray:
+    return np.polyval(np.asarray(num, float), s) / np.polyval(np.asarray(den, float), s)
 
 
 def load_robot(name_or_path: str | Path) -> Robot:

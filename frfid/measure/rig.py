@@ -221,9 +221,7 @@ def sampled_true_frf(robot: Robot, freq_hz: np.ndarray, fs_hz: float) -> np.ndar
     z = np.exp(2j * np.pi * f / fs_hz)
     diag = []
     for joint in robot.joints:
-        tf = joint.linear_tf()
-        num = np.asarray(tf.num[0][0], float)
-        den = np.asarray(tf.den[0][0], float)
+        num, den = joint.linear_num_den()
         numd, dend, _ = signal.cont2discrete((num, den), 1.0 / fs_hz, "zoh")
         diag.append(np.polyval(np.squeeze(numd), z) / np.polyval(np.squeeze(dend), z))
     return np.array(diag)[:, None, :] * robot.coupling[:, :, None]
@@ -355,8 +353,7 @@ def _build_model(robot: Robot, fs_hz: float, imperfections: bool) -> tuple:
     dt = 1.0 / fs_hz
     plants = []
     for joint in robot.joints:
-        tf = joint.linear_tf()
-        A, B, C, D = signal.tf2ss(np.asarray(tf.num[0][0], float), np.asarray(tf.den[0][0], float))
+        A, B, C, D = signal.tf2ss(*joint.linear_num_den())
         if np.any(D != 0) or abs(float((C @ B)[0, 0])) > 1e-12 * max(1.0, float(np.abs(C).sum())):
             raise FrfidError(f"{robot.source}: joint {joint.name}: expected relative degree >= 2")
         Ad, Bd, _, _, _ = signal.cont2discrete((A, B, C, D), dt, "zoh")
