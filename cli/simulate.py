@@ -124,7 +124,9 @@ def _print_simulation(sim: dict[str, Any]) -> None:
         ta = sim["timing_all"]
         console.print(
             f"  all environments: {ta['simulated_s']:g} s simulated in {ta['wall_s']:.2f} s "
-            f"({ta['realtime_ratio']:.0f}x real time, run in parallel)",
+            f"({ta['realtime_ratio']:.0f}x real time, run in parallel"
+            + (f"; plus a one-off {ta['jit_load_s']:.0f} s numba compile"
+               if ta.get("jit_load_s", 0.0) >= 1.0 else "") + ")",
             highlight=False, markup=False,
         )
     for env in sim["environments"]:

@@ -145,7 +145,8 @@ def simulate_environments(
             rate_hz=rate_hz, seed=seed, progress=sub, use_numba=use_numba,
         )
         sub(1.0)
-        return run, time.perf_counter() - t0
+        # a fresh install compiles the numba kernel once (~15 s): not simulation time
+        return run, time.perf_counter() - t0 - run.diagnostics.get("jit_load_s", 0.0)
 
     # The environments are independent runs: with the compiled kernel (which releases the
     # GIL) they share the cores; each run's numbers do not depend on how they are run.
@@ -220,7 +221,9 @@ def run_simulate(
         ``scenario``, ``duration_s``, ``environments``, ``settings``, ``inputs``
         (sources), ``made``, ``metrics`` (per environment), ``comparison`` (rows beside
         the report's figures), ``timing`` (wall s and ratio to real time per environment),
-        ``timing_all`` (the same for all environments together, run in parallel threads),
+        ``timing_all`` (the same for all environments together, run in parallel threads;
+        wall times leave out the one-off load or compilation of the numba kernel,
+        ``jit_load_s``),
         ``files`` (results, plots), ``replaced``.
 
     Examples
@@ -249,7 +252,8 @@ def run_simulate(
         inputs, scen, envs, plant=plant, rate_hz=rate_hz, seed=seed, window_s=window_s,
         use_numba=use_numba, progress=_stage(progress, 0.3, 0.9),
     )
-    wall_all = time.perf_counter() - t_sim
+    jit_s = max((r.diagnostics.get("jit_load_s", 0.0) for r in runs.values()), default=0.0)
+    wall_all = time.perf_counter() - t_sim - jit_s
     settings = {
         "scenario": scen.name, "scenario_source": scen.source, "environments": list(envs),
         "plant": plant, "rate_hz": rate_hz, "seed": seed, "window_s": window_s,
@@ -299,6 +303,7 @@ def run_simulate(
         },
         "timing_all": {
             "wall_s": wall_all,
+            "jit_load_s": jit_s,
             "simulated_s": duration * len(envs),
             "realtime_ratio": duration * len(envs) / wall_all if wall_all > 0 else float("inf"),
         },
