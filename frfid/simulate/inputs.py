@@ -364,20 +364,11 @@ def fit_file(path: str | Path) -> list[dict[str, Any]]:
     return [r.summary() for r in fits.results]
 
 
-def _attr(g: h5py.Group, name: str) -> Any:
-    """An attribute as a plain value (JSON strings decoded), None when absent."""
-    if name not in g.attrs:
-        return None
-    raw = g.attrs[name]
-    if isinstance(raw, bytes | str):
-        text = raw.decode() if isinstance(raw, bytes) else raw
-        try:
-            return read_json_attr(g, name)
-        except ValueError:
-            return text
-    if isinstance(raw, np.ndarray):
-        return raw.tolist()
-    return raw.item() if isinstance(raw, np.generic) else raw
+def _plain(value: Any) -> Any:
+    """numpy scalars and arrays as plain Python values (for the JSON report)."""
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    return value.item() if isinstance(value, np.generic) else value
 
 
 def _param(params: Any, key: str) -> float | None:
@@ -402,33 +393,32 @@ def stage_summaries(master_path: str | Path, slave_path: str | Path) -> dict[str
     --------
     >>> stage_summaries("data/master.h5", "data/slave.h5")["tune"]["joint1"]  # doctest: +SKIP
     """
+    from frfid.fit.store import read_fits
+    from frfid.tune.store import read_tunes
+
     out: dict[str, Any] = {"fit": {}, "tune": {}}
     for robot, path in (("master", Path(master_path)), ("slave", Path(slave_path))):
-        rows = []
-        with open_for_reading(path) as f:
-            for key in sorted(f.get("fit", {}), key=str):
+        fits = read_fits(path) if _has_group(path, "fit") else {}
+        out["fit"][robot] = [
+            {
+                "joint": key, "K": _param(g.get("params"), "K"),
+                "tau": _param(g.get("params"), "tau"), "are": _plain(g.get("are")),
+                "mre": _plain(g.get("mre")), "band_hz": _plain(g.get("band")),
+            }
+            for key, g in sorted(fits.items()) if key.startswith("joint")
+        ]
+        if robot == "slave" and _has_group(path, "tune"):
+            for key, g in sorted(read_tunes(path).items()):
                 if not key.startswith("joint"):
                     continue
-                g = f["fit"][key]
-                params = _attr(g, "params")
-                rows.append({
-                    "joint": key, "K": _param(params, "K"), "tau": _param(params, "tau"),
-                    "are": _attr(g, "are"), "mre": _attr(g, "mre"), "band_hz": _attr(g, "band"),
-                })
-            if robot == "slave":
-                for key in sorted(f.get("tune", {}), key=str):
-                    if not key.startswith("joint"):
-                        continue
-                    g = f["tune"][key]
-                    out["tune"][key] = {
-                        "crossover_hz": _attr(g, "crossover_hz") or _attr(g, "bandwidth"),
-                        "phase_margin_deg": _attr(g, "phase_margin"),
-                        "gain_margins": _attr(g, "gain_margins"),
-                        "modulus_margin_db": _attr(g, "modulus_margin"),
-                        "params": _attr(g, "params"),
-                        "designed_on": _attr(g, "designed_on"),
-                    }
-        out["fit"][robot] = rows
+                out["tune"][key] = {
+                    "crossover_hz": _plain(g.get("crossover_hz") or g.get("bandwidth")),
+                    "phase_margin_deg": _plain(g.get("phase_margin")),
+                    "gain_margins": g.get("gain_margins"),
+                    "modulus_margin_db": _plain(g.get("modulus_margin")),
+                    "params": g.get("params"),
+                    "designed_on": g.get("designed_on"),
+                }
     return out
 
 
