@@ -34,8 +34,9 @@ import control
 import numpy as np
 
 from frfid.errors import FrfidError
+from frfid.tune.chain import Chain, chain_from_params
 from frfid.tune.margins import count_integrators, tf_response
-from frfid.tune.structure import ControllerParams, controller_response, controller_tf
+from frfid.tune.structure import ControllerParams, controller_response
 
 __all__ = [
     "Design",
@@ -154,6 +155,10 @@ class Design:
         False when the target needs more lead than the cap allows.
     message : str
         Empty if feasible, else why not and what is achievable.
+    chain : Chain
+        The controller as an ordered chain of elements (frequencies in Hz), the form
+        stored in /tune; default (None) the report's four elements built from ``params``.
+        ``controller`` is ``chain.tf()``.
     """
 
     params: ControllerParams
@@ -168,6 +173,11 @@ class Design:
     best_phase_margin_deg: float
     feasible: bool
     message: str
+    chain: Chain | None = None
+
+    def __post_init__(self) -> None:
+        if self.chain is None:
+            self.chain = chain_from_params(self.params)
 
 
 def lead_ratio_for_phase(phase_deg: float) -> float:
@@ -286,6 +296,7 @@ def _shape(spec: DesignSpec, plant_gain: float, plant_phase_deg: float, on: str)
     unit = ControllerParams(1.0, wz, wp, wi, wlp)
     k = 1.0 / (plant_gain * abs(controller_response(unit, np.array([wc]))[0]))
     params = ControllerParams(float(k), float(wz), float(wp), float(wi), float(wlp))
+    chain = chain_from_params(params)
     predicted = spec.phase_margin_deg - (need - used)
     best = spec.phase_margin_deg - (need - cap)
     feasible = need <= cap + 1e-9
@@ -300,7 +311,7 @@ def _shape(spec: DesignSpec, plant_gain: float, plant_phase_deg: float, on: str)
         )
     return Design(
         params=params,
-        controller=controller_tf(params),
+        controller=chain.tf(),
         spec=spec,
         designed_on=on,
         plant_gain=float(plant_gain),
@@ -311,6 +322,7 @@ def _shape(spec: DesignSpec, plant_gain: float, plant_phase_deg: float, on: str)
         best_phase_margin_deg=float(best),
         feasible=bool(feasible),
         message=message,
+        chain=chain,
     )
 
 

@@ -43,7 +43,6 @@ from frfid.tune.margins import (
     model_grid,
     tf_response,
 )
-from frfid.tune.structure import controller_response
 
 __all__ = ["JointPlant", "TuneResult", "tune_joint"]
 
@@ -163,6 +162,7 @@ class TuneResult:
             "feasible": self.design.feasible,
             "best_phase_margin_deg": self.design.best_phase_margin_deg,
             "params_rad_s": self.design.params.as_dict(),
+            "chain": self.design.chain.to_dict(),
             "settings": self.design.spec.as_dict(),
             "margins_model": self.margins_model.as_dict() if self.margins_model else None,
             "margins_frf": self.margins_frf.as_dict() if self.margins_frf else None,
@@ -282,7 +282,7 @@ def tune_joint(
         mm = margins_from_model(loop, w[w <= np.pi * rate_hz])
     mf = None
     if plant.has_frf:
-        L = plant.frf * controller_response(design.params, 2 * np.pi * plant.freq_hz)
+        L = plant.frf * design.chain.freqresp(plant.freq_hz)
         mf = margins_from_frf(
             plant.freq_hz, L, plant.plant_integrators() + 1, plant.open_loop_unstable()
         )

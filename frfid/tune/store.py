@@ -12,7 +12,12 @@ attrs ``dt`` (s), ``params`` (JSON: k in N m/rad; wz, wp, wi, wlp in rad/s),
 ``phase_margin_target`` (deg), ``gain_margins`` (JSON), ``modulus_margin`` (peak |S|,
 dB), ``closed_loop_bandwidth_hz``, ``designed_on``, ``feasible``, ``settings`` (JSON),
 ``margins`` (JSON: on the model and on the FRF), ``warnings`` (JSON), ``created``,
-``frfid_version``. The file is changed only through :func:`frfid.fileformat.update_file`
+``frfid_version``, ``chain`` (JSON of :meth:`frfid.tune.chain.Chain.to_dict`: the
+controller as an ordered chain of elements, frequencies in Hz; ``num``/``den`` are its
+expansion) and ``origin`` (``"designed"`` by ``frfid tune``, ``"shaped"`` by hand). Files
+written before the chain existed lack both: :func:`read_tunes` then rebuilds the chain
+from ``params`` (those files were all written by ``frfid tune``, so ``origin`` reads as
+``"designed"``). The file is changed only through :func:`frfid.fileformat.update_file`
 (atomic; /experiment, /frf and /fit are copied unchanged). An existing
 ``/tune/joint<k>`` is replaced only with ``force``; other joints' groups are kept.
 """
@@ -30,7 +35,9 @@ import numpy as np
 
 from frfid.errors import FrfidError
 from frfid.fileformat import open_for_reading, read_json_attr, update_file, write_json_attr
+from frfid.tune.chain import Chain, chain_from_params
 from frfid.tune.evaluate import JointPlant, TuneResult
+from frfid.tune.structure import ControllerParams
 
 __all__ = [
     "DEFAULT_MIN_COHERENCE",
@@ -163,7 +170,8 @@ def _none_to_nan(v: float | None) -> float:
 
 
 def _write_one(g: h5py.Group, r: TuneResult, created: str, version: str) -> None:
-    num, den = r.design.params.num_den()
+    chain = r.design.chain
+    num, den = chain.num_den()
     num_d = np.asarray(r.controller_d.num[0][0], dtype=float)
     den_d = np.asarray(r.controller_d.den[0][0], dtype=float)
     for key, data, units in (
@@ -198,6 +206,8 @@ def _write_one(g: h5py.Group, r: TuneResult, created: str, version: str) -> None
                                     "designed_on": r.design.designed_on})
     write_json_attr(g, "margins", {"model": s["margins_model"], "frf": s["margins_frf"]})
     write_json_attr(g, "warnings", r.warnings)
+    g.attrs["chain"] = chain.to_json()
+    g.attrs["origin"] = "designed"
     g.attrs["created"] = created
     g.attrs["frfid_version"] = version
 
@@ -285,7 +295,25 @@ def read_tunes(path: str | Path) -> dict[str, dict[str, Any]]:
                     entry[key] = read_json_attr(g, key)
                 else:
                     entry[key] = raw.decode() if isinstance(raw, bytes) else raw
+            entry["chain"] = _read_chain(g, entry, f"{path}: /tune/{name}")
+            entry["origin"] = str(entry.get("origin", "designed"))
             entry["controller"] = control.tf(entry["num"], entry["den"])
             entry["controller_d"] = control.tf(entry["num_d"], entry["den_d"], float(entry["dt"]))
             out[name] = entry
     return out
+
+
+def _read_chain(g: h5py.Group, entry: dict[str, Any], where: str) -> Chain | None:
+    """The stored chain; for older files the report's chain rebuilt from ``params``."""
+    if "chain" in g.attrs:
+        raw = g.attrs["chain"]
+        return Chain.from_json(raw.decode() if isinstance(raw, bytes) else str(raw),
+                               f"{where}: attr chain")
+    params = entry.get("params")
+    if isinstance(params, dict):
+        try:
+            return chain_from_params(ControllerParams(
+                *(float(params[k]) for k in ("k", "wz", "wp", "wi", "wlp"))))
+        except (KeyError, TypeError, ValueError, FrfidError):
+            return None
+    return None
