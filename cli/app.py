@@ -1,19 +1,20 @@
-"""The ``frfid`` Typer application: measure, show, fit, tune, simulate, pipeline."""
+"""The ``frfid`` Typer application: measure, show, fit, tune, simulate, pipeline.
+
+Typer and click are used through their public APIs only (``typer.Typer``,
+``typer.main.get_command``, ``typer.TyperException``, ``typer.Exit``, ``typer.Abort``);
+pyproject.toml pins the typer range the tests run on.
+"""
 
 from __future__ import annotations
 
 import sys
+from typing import Annotated
 
 import typer
 
-try:  # typer >= 0.2x vendors click as typer._click
-    from typer._click import exceptions as click_exceptions
-    from typer._click.utils import echo
-except ImportError:  # older typer depends on click itself
-    from click import exceptions as click_exceptions
-    from click.utils import echo
-
 from frfid_cli import fit, measure, simulate, tune
+
+__all__ = ["app", "main"]
 
 app = typer.Typer(
     name="frfid",
@@ -23,10 +24,29 @@ app = typer.Typer(
         "Pipeline: frfid measure -> frfid fit -> frfid tune -> frfid simulate "
         "(or all at once: frfid pipeline)."
     ),
-    no_args_is_help=True,
     add_completion=False,
     pretty_exceptions_enable=False,
+    # Plain help text: flags render as flags (``--force``), not ``--force <bool>``.
+    rich_markup_mode=None,
 )
+
+
+def _version(value: bool) -> None:
+    if value:
+        from frfid import __version__
+
+        typer.echo(f"frfid {__version__}")
+        raise typer.Exit(0)
+
+
+@app.callback()
+def _root(
+    version: Annotated[bool, typer.Option(
+        "--version", callback=_version, is_eager=True,
+        help="Print frfid's version and exit.")] = False,
+) -> None:
+    """frfid's global options (the help text is the application's)."""
+
 
 measure.register(app)
 fit.register(app)
@@ -34,23 +54,48 @@ tune.register(app)
 simulate.register(app)
 
 
+# Commands whose every option is optional but which cannot run without one.
+_NEEDS_ARGUMENTS = {"measure": "expected --robot NAME or --from FILE"}
+
+
+def _no_arguments(args: list[str], command: object) -> bool:
+    """Nothing but (at most) a command name was given: show that command's help."""
+    names = getattr(command, "commands", {})
+    return not args or (len(args) == 1 and args[0] in names)
+
+
+def _help_of(command: object, name: str) -> str:
+    sub = command.commands[name]  # type: ignore[attr-defined]
+    ctx = sub.make_context(f"frfid {name}", [], resilient_parsing=True)
+    return ctx.get_help()
+
+
 def main(argv: list[str] | None = None) -> None:
     """Console-script entry point.
 
-    A usage mistake (unknown option, a value that does not parse) prints one line,
-    ``frfid: error: <command>: <what was wrong>``, and exits with status 2.
+    A usage mistake (unknown option, a value that does not parse, a missing argument)
+    prints one line, ``frfid: error: <command>: <what was wrong>``, and exits with
+    status 2. Called with no arguments (``frfid``, ``frfid show``), it prints the help
+    of that command once, then the one-line error, and exits with status 2.
     """
+    args = list(sys.argv[1:] if argv is None else argv)
+    command = typer.main.get_command(app)
+    if len(args) == 1 and args[0] in _NEEDS_ARGUMENTS:
+        typer.echo(_help_of(command, args[0]), err=True)
+        typer.echo(f"frfid: error: frfid {args[0]}: {_NEEDS_ARGUMENTS[args[0]]} "
+                   f"(see 'frfid {args[0]} --help')", err=True)
+        sys.exit(2)
     try:
-        code = app(args=argv, prog_name="frfid", standalone_mode=False)
-    except click_exceptions.NoArgsIsHelpError as exc:
-        echo(exc.ctx.get_help() if exc.ctx else str(exc))
-        code = 0
-    except click_exceptions.UsageError as exc:
-        where = exc.ctx.command_path if exc.ctx else "frfid"
-        message = " ".join(exc.format_message().split())
-        echo(f"frfid: error: {where}: {message} (see '{where} --help')", err=True)
-        code = 2
+        code = command.main(args=args, prog_name="frfid", standalone_mode=False)
     except typer.Abort:
-        echo("frfid: aborted", err=True)
+        typer.echo("frfid: aborted", err=True)
         code = 130
+    except typer.TyperException as exc:  # click's UsageError and friends
+        ctx = getattr(exc, "ctx", None)
+        code = int(getattr(exc, "exit_code", 1))
+        if code == 2 and ctx is not None and _no_arguments(args, command):
+            typer.echo(ctx.get_help(), err=True)
+        where = ctx.command_path if ctx is not None else "frfid"
+        message = " ".join(exc.format_message().split())
+        typer.echo(f"frfid: error: {where}: {message} (see '{where} --help')", err=True)
     sys.exit(code if isinstance(code, int) else 0)

@@ -46,15 +46,15 @@ MEASURE_HELP = (
     " joint's controller output, all joints recorded; both routes H = PS/S and"
     " H = (1/S - 1)/C. Writes data/<robot>.h5.\n\n"
     "Import: frfid measure --from rec.mat --excitation Voltage --input Force"
-    ' --output "Acceleration\\[1]" --out rec.h5. Route PS/S with the excitation (injected'
+    ' --output "Acceleration[1]" --out rec.h5. Route PS/S with the excitation (injected'
     " noise d or a reference r) as the common reference."
 )
 
 
 def register(app: typer.Typer) -> None:
     """Add ``measure`` and ``show`` to the application."""
-    app.command("measure", no_args_is_help=True, help=MEASURE_HELP)(measure)
-    app.command("show", no_args_is_help=True)(show)
+    app.command("measure", help=MEASURE_HELP)(measure)
+    app.command("show")(show)
 
 
 def measure(
@@ -78,19 +78,19 @@ def measure(
         str | None,
         typer.Option(
             help="With --from: the excitation signal (injected noise d or reference r),"
-            " NAME or NAME\\[k] (row/column k, 0-based, of a matrix; the long axis is time).",
+            " NAME or NAME[k] (row/column k, 0-based, of a matrix; the long axis is time).",
             show_default=False,
         ),
     ] = None,
     input_: Annotated[
         str | None,
-        typer.Option("--input", help="With --from: the plant input u, NAME or NAME\\[k].",
+        typer.Option("--input", help="With --from: the plant input u, NAME or NAME[k].",
                      show_default=False),
     ] = None,
     output: Annotated[
         str | None,
         typer.Option(
-            help="With --from: the plant output y, NAME or NAME\\[k].", show_default=False
+            help="With --from: the plant output y, NAME or NAME[k].", show_default=False
         ),
     ] = None,
     fs: Annotated[

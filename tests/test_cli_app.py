@@ -32,3 +32,78 @@ def test_help_exits_zero(capsys) -> None:
     out = capsys.readouterr().out
     for command in ("measure", "fit", "tune", "simulate", "pipeline", "show"):
         assert command in out
+
+
+@pytest.mark.parametrize(
+    ("argv", "usage", "missing"),
+    [
+        ([], "Usage: frfid [OPTIONS] COMMAND", "Missing command"),
+        (["show"], "Usage: frfid show [OPTIONS]", "Missing argument"),
+        (["measure"], "Usage: frfid measure [OPTIONS]", "expected --robot NAME or --from FILE"),
+    ],
+)
+def test_no_arguments_print_help_once_and_exit_2(capsys, argv, usage, missing) -> None:
+    with pytest.raises(SystemExit) as exc:
+        main(argv)
+    assert exc.value.code == 2
+    captured = capsys.readouterr()
+    text = captured.out + captured.err
+    assert text.count("Usage:") == 1
+    assert usage in text
+    last = captured.err.strip().splitlines()[-1]
+    assert last.startswith("frfid: error: ") and missing in last
+
+
+def test_version(capsys) -> None:
+    from frfid import __version__
+
+    with pytest.raises(SystemExit) as exc:
+        main(["--version"])
+    assert exc.value.code == 0
+    assert capsys.readouterr().out.strip() == f"frfid {__version__}"
+
+
+@pytest.mark.parametrize("command", ["measure", "show", "fit", "tune", "simulate", "pipeline"])
+def test_boolean_flags_render_as_flags(capsys, command) -> None:
+    with pytest.raises(SystemExit) as exc:
+        main([command, "--help"])
+    assert exc.value.code == 0
+    out = capsys.readouterr().out
+    assert "<bool>" not in out
+    flags = [line.split() for line in out.splitlines() if line.strip().startswith("--json")]
+    assert flags, f"frfid {command} --help lists no --json flag"
+    # a flag takes no value: the next word on its help line is the help text
+    assert all(not words[1].startswith("<") for words in flags)
+
+
+def test_cli_uses_public_typer_api_only() -> None:
+    import ast
+    from pathlib import Path
+
+    cli = Path(__file__).resolve().parents[1] / "cli"
+    for source in cli.glob("*.py"):
+        for node in ast.walk(ast.parse(source.read_text())):
+            names = []
+            if isinstance(node, ast.ImportFrom) and node.module:
+                names = [node.module]
+            elif isinstance(node, ast.Import):
+                names = [a.name for a in node.names]
+            for name in (n for n in names if n.split(".")[0] in ("typer", "click")):
+                assert not any(part.startswith("_") for part in name.split(".")), (
+                    f"{source.name} imports private module {name}"
+                )
+
+
+def test_typer_version_within_pinned_range() -> None:
+    """pyproject.toml's typer range is the one these tests ran on."""
+    import tomllib
+    from importlib.metadata import version
+    from pathlib import Path
+
+    from packaging.requirements import Requirement
+
+    pyproject = Path(__file__).resolve().parents[1] / "pyproject.toml"
+    deps = tomllib.loads(pyproject.read_text())["project"]["dependencies"]
+    (typer_req,) = [Requirement(d) for d in deps if d.startswith("typer")]
+    assert typer_req.specifier.contains(version("typer"))
+    assert "<" in str(typer_req.specifier)  # an upper bound: the tested range
