@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import json
 import sys
-from collections.abc import Callable, Iterator
+import threading
+from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any, NoReturn
@@ -12,11 +13,14 @@ from typing import Any, NoReturn
 import numpy as np
 import typer
 from rich.console import Console
-from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+from rich.progress import BarColumn, Progress, SpinnerColumn, TextColumn, TimeElapsedColumn
 
 from frfid.errors import FrfidError
+from frfid.progress import Heartbeat
 
-__all__ = ["console", "fail", "print_json", "progress_bar", "stage_file", "user_errors"]
+__all__ = [
+    "StageProgress", "console", "fail", "print_json", "progress_bar", "stage_file", "user_errors",
+]
 
 console = Console()
 err_console = Console(stderr=True)
@@ -50,18 +54,74 @@ def print_json(value: Any) -> None:
     sys.stdout.write(json.dumps(value, indent=2, default=_json_default) + "\n")
 
 
-@contextmanager
-def progress_bar(description: str, enabled: bool = True) -> Iterator[Callable[[float], None]]:
-    """A rich progress bar on stderr; yields ``update(fraction_done)``.
+class StageProgress:
+    """What :func:`progress_bar` yields: ``update(fraction)`` and ``update.say(text)``.
 
-    Disabled (a no-op callback) when ``enabled`` is false, e.g. with ``--json``, and
-    when stderr is not a terminal (rich would leave a blank line in a captured stderr,
-    in front of a one-line ``frfid: error: ...``).
+    Calling it moves the bar (a terminal) or the heartbeat's "% done" (a pipe);
+    :meth:`say` prints ``frfid: <text>`` on stderr (above the bar on a terminal) and
+    names the current stage.
     """
-    if not enabled or not err_console.is_terminal:
-        yield lambda fraction: None
+
+    def __init__(self, enabled: bool, prog: Progress | None = None, task: Any = None,
+                 heartbeat: Heartbeat | None = None) -> None:
+        self._enabled, self._prog, self._task, self._beat = enabled, prog, task, heartbeat
+
+    def __call__(self, fraction: float) -> None:
+        fraction = min(max(fraction, 0.0), 1.0)
+        if self._prog is not None:
+            self._prog.update(self._task, completed=fraction)
+        if self._beat is not None:
+            self._beat.update(fraction)
+
+    def say(self, text: str) -> None:
+        if not self._enabled:
+            return
+        err_console.print(f"frfid: {text}", markup=False, highlight=False, soft_wrap=True)
+        if self._beat is not None:
+            self._beat.said(text)
+        if self._prog is not None:
+            self._prog.update(self._task, description=_short(text))
+
+
+def _short(text: str, width: int = 36) -> str:
+    return text if len(text) <= width else text[: width - 3] + "..."
+
+
+@contextmanager
+def progress_bar(description: str, enabled: bool = True) -> Iterator[StageProgress]:
+    """Progress on stderr; yields a :class:`StageProgress` (``update(fraction)``).
+
+    On a terminal: a rich bar with a spinner and the elapsed time, which keep moving
+    while a long step (a numba compile) gives no fraction. Not a terminal (a pipe, CI):
+    no bar (it would leave control characters and blank lines in a captured stderr), but
+    a heartbeat line ``frfid: still working: 45 % done, 32 s elapsed (<stage>)`` whenever
+    nothing was printed for ``FRFID_PROGRESS_INTERVAL_S`` (default 10 s). Disabled
+    (``--json``): silent.
+    """
+    if not enabled:
+        yield StageProgress(False)
+        return
+    if not err_console.is_terminal:
+        beat = Heartbeat()
+        stop = threading.Event()
+
+        def run() -> None:
+            while not stop.wait(min(1.0, beat.interval_s / 4)):
+                line = beat.poll()
+                if line is not None:
+                    err_console.print(f"frfid: {line}", markup=False, highlight=False,
+                                      soft_wrap=True)
+
+        thread = threading.Thread(target=run, name="frfid-heartbeat", daemon=True)
+        thread.start()
+        try:
+            yield StageProgress(True, heartbeat=beat)
+        finally:
+            stop.set()
+            thread.join()
         return
     with Progress(
+        SpinnerColumn(),
         TextColumn("{task.description}"),
         BarColumn(),
         TextColumn("{task.percentage:>3.0f}%"),
@@ -69,8 +129,8 @@ def progress_bar(description: str, enabled: bool = True) -> Iterator[Callable[[f
         console=err_console,
         transient=True,
     ) as prog:
-        task = prog.add_task(description, total=1.0)
-        yield lambda fraction: prog.update(task, completed=min(max(fraction, 0.0), 1.0))
+        task = prog.add_task(_short(description), total=1.0)
+        yield StageProgress(True, prog, task)
 
 
 def stage_file(file: Path | None, robot: str | None, default: Path = Path("data/slave.h5")) -> Path:

@@ -231,6 +231,11 @@ def measure(
                 line_step=line_step,
             )
             with progress_bar(f"measuring {rob.name}", enabled=not json_out) as update:
+                from frfid.progress import compile_notice
+
+                notice = compile_notice("rig")
+                if notice:
+                    update.say(notice)
                 result = workflow.measure_robot_to_file(
                     rob,
                     spec,

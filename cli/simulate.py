@@ -13,7 +13,7 @@ from typing import Annotated, Any
 import typer
 from rich.table import Table
 
-from frfid_cli.common import console, err_console, print_json, progress_bar, user_errors
+from frfid_cli.common import console, print_json, progress_bar, user_errors
 
 __all__ = ["register"]
 
@@ -167,14 +167,6 @@ def _print_simulation(sim: dict[str, Any]) -> None:
         )
 
 
-def _say(enabled: bool):  # noqa: ANN202
-    def say(text: str) -> None:
-        if enabled:
-            err_console.print(f"frfid: {text}", markup=False, highlight=False)
-
-    return say
-
-
 def register(app: typer.Typer) -> None:
     """Add ``simulate`` and ``pipeline`` to the application."""
 
@@ -232,7 +224,7 @@ def register(app: typer.Typer) -> None:
                 scenario, environment, plant=plant, rate_hz=rate, seed=seed, out=out,
                 plot_dir=plot, plots=not no_plot, master_path=master, slave_path=slave,
                 bandwidth_hz=bandwidth, duration_s=duration, window_s=window,
-                message=_say(not json), progress=update,
+                message=update.say, progress=update,
             )
         if json:
             print_json(_clean(sim))
@@ -260,16 +252,19 @@ def register(app: typer.Typer) -> None:
         no_plot: Annotated[bool, typer.Option(
             "--no-plot", help="Do not write the figures.")] = False,
         force: Annotated[bool, typer.Option(
-            "--force", help="Replace existing data/master.h5 and data/slave.h5.")] = False,
+            "--force", help="Measure again and replace data/master.h5 and data/slave.h5. "
+            "Without it, files that match the request (robot file, duration, seed, "
+            "excitation) are reused, and a file that does not match is an error.")] = False,
         json: Annotated[bool, typer.Option(
             "--json", help="Print the report as JSON on stdout.")] = False,
     ) -> None:
         """Run the whole chain: measure, fit, tune, simulate; print one report.
 
         Measures the built-in master and slave on the simulated rig
-        (data/master.h5, data/slave.h5), fits their joint models, tunes the
-        slave's controllers at --bandwidth and simulates the scenario with
-        the impedance and the holonomic environments.
+        (data/master.h5, data/slave.h5; files measured with the same request
+        are reused, so running it again is safe), fits their joint models,
+        tunes the slave's controllers at --bandwidth and simulates the
+        scenario with the impedance and the holonomic environments.
         """
         from frfid.pipeline import run_pipeline
 
@@ -277,7 +272,7 @@ def register(app: typer.Typer) -> None:
             report = run_pipeline(
                 data_dir=data, bandwidth_hz=bandwidth, duration_s=duration, seed=seed,
                 scenario=scenario, out=out, plot_dir=plot, plots=not no_plot, force=force,
-                message=_say(not json), progress=update,
+                message=update.say, progress=update,
             )
         if json:
             print_json(_clean(report))

@@ -5,10 +5,11 @@
 scenario in the chosen environments, compute the transparency metrics, write
 ``results/<scenario>.h5`` and the figures, and return one report dict.
 
-:func:`run_pipeline` is ``frfid pipeline``: measure both built-in robots afresh, fit both,
-tune the slave at ``bandwidth_hz``, then :func:`run_simulate` in both environments. Its
-report holds each stage's summary and the simulation's metrics beside the report's
-published figures.
+:func:`run_pipeline` is ``frfid pipeline``: measure both built-in robots (or reuse their
+files when they answer the same request, :func:`plan_measurement`), fit both, tune the
+slave at ``bandwidth_hz``, then :func:`run_simulate` in both environments. Its report
+holds each stage's summary and the simulation's metrics beside the report's published
+figures.
 
 Everything here is orchestration; the numerics live in the stage subpackages.
 """
@@ -23,6 +24,7 @@ from pathlib import Path
 from typing import Any
 
 from frfid.errors import FrfidError
+from frfid.progress import compile_notice
 from frfid.simulate.inputs import (
     DEFAULT_MASTER_FILE,
     DEFAULT_SLAVE_FILE,
@@ -41,7 +43,10 @@ from frfid.simulate.metrics import (
 )
 from frfid.simulate.store import ENVIRONMENTS, write_results
 
-__all__ = ["default_results_path", "parse_environments", "run_pipeline", "run_simulate"]
+__all__ = [
+    "default_results_path", "parse_environments", "plan_measurement", "run_pipeline",
+    "run_simulate",
+]
 
 Message = Callable[[str], None]
 Progress = Callable[[float], None]
@@ -183,6 +188,7 @@ def run_simulate(
     use_numba: bool = True,
     message: Message | None = None,
     progress: Progress | None = None,
+    stage: str = "simulate",
 ) -> dict[str, Any]:
     """``frfid simulate``: models -> simulation(s) -> metrics, results file and figures.
 
@@ -211,9 +217,12 @@ def run_simulate(
         Half-width of the touch/release windows, s.
     use_numba : bool
     message : callable, optional
-        ``message(text)`` for files made or replaced.
+        ``message(text)``: a line per step (what is simulated, a numba compile notice,
+        files made or replaced).
     progress : callable, optional
         ``progress(fraction)``.
+    stage : str
+        How the lines name this stage (``frfid pipeline`` says ``"[4/4] simulate"``).
 
     Returns
     -------
@@ -247,6 +256,15 @@ def run_simulate(
         master_path, slave_path, bandwidth_hz=bandwidth_hz, duration_s=duration_s, seed=seed,
         message=say, progress=_stage(progress, 0.0, 0.3),
     )
+    say(
+        f"{stage}: the {scen.name} scenario ({float(scen.duration_s):g} s) with the "
+        f"{' and the '.join(envs)} environment{'s' if len(envs) > 1 else ''}"
+        + (", in parallel" if len(envs) > 1 and use_numba else "")
+    )
+    if use_numba:
+        notice = compile_notice("simulate")
+        if notice:
+            say(notice)
     t_sim = time.perf_counter()
     runs, metrics, wall = simulate_environments(
         inputs, scen, envs, plant=plant, rate_hz=rate_hz, seed=seed, window_s=window_s,
@@ -261,8 +279,7 @@ def run_simulate(
     }
     robot = f"{inputs.master.name}+{inputs.slave.name}"
     replaced = write_results(out_path, runs, scen.name, metrics, settings, robot=robot)
-    if replaced:
-        say(f"{out_path}: replaced the previous results")
+    say(f"{stage}: wrote {out_path}" + (" (replaced the previous results)" if replaced else ""))
     files: dict[str, Any] = {"results": str(out_path), "plots": []}
     if plots:
         from frfid.simulate.plots import plot_results
@@ -270,6 +287,7 @@ def run_simulate(
         pdir = Path(plot_dir) if plot_dir is not None else out_path.with_name(
             f"{out_path.stem}_plots"
         )
+        say(f"{stage}: drawing the figures -> {pdir}")
         files["plots"] = [str(p) for p in plot_results(runs, pdir, window_s)]
     _stage(progress, 0.0, 1.0)(1.0)
     duration = float(scen.duration_s)
@@ -312,6 +330,57 @@ def run_simulate(
     }
 
 
+RIG_FS_HZ = 4000.0  # the measure stage's default rate, which measure_robot uses
+
+
+def plan_measurement(
+    name: str, path: str | Path, *, duration_s: float, seed: int, force: bool = False
+) -> tuple[bool, str]:
+    """Reuse the built-in robot's measurement file at ``path``, or measure it?
+
+    Parameters
+    ----------
+    name : {"master", "slave"}
+    path : str or Path
+    duration_s : float
+        Requested record length per joint, s.
+    seed : int
+    force : bool
+        Measure again even when the file matches.
+
+    Returns
+    -------
+    reuse : bool
+    why : str
+        What matched (reuse), or why it is measured ("" for a missing file).
+
+    Raises
+    ------
+    FrfidError
+        The file exists, ``force`` is false, and it does not answer the request (or
+        records no request): nothing is replaced without ``--force``.
+    """
+    from frfid.measure.estimate import SpectralSettings
+    from frfid.measure.excitation import ExcitationSpec
+    from frfid.measure.request import compare_request, measurement_request
+    from frfid.robots import load_robot
+
+    path = Path(path)
+    if not path.exists():
+        return False, ""
+    if force:
+        return False, "--force: replacing it"
+    request = measurement_request(load_robot(name), ExcitationSpec(), fs_hz=RIG_FS_HZ,
+                                  duration_s=duration_s, seed=seed, spectral=SpectralSettings())
+    match = compare_request(path, request)
+    if match.matches:
+        return True, match.describe()
+    raise FrfidError(
+        f"{path}: exists and does not match this request: {match.describe()}; use --force "
+        "to measure again and replace it, or --data DIR to measure into another folder"
+    )
+
+
 def run_pipeline(
     *,
     data_dir: str | Path = "data",
@@ -332,7 +401,8 @@ def run_pipeline(
     Parameters
     ----------
     data_dir : str or Path
-        Folder of ``master.h5`` and ``slave.h5`` (written; existing ones need ``force``).
+        Folder of ``master.h5`` and ``slave.h5`` (reused when they match the request,
+        see ``force``).
     bandwidth_hz : float
         Crossover of the slave's position loops, Hz.
     duration_s : float
@@ -342,19 +412,24 @@ def run_pipeline(
     scenario, out, plot_dir, plots, rate_hz
         As :func:`run_simulate`.
     force : bool
-        Replace existing measurement files.
+        Measure again and replace existing measurement files. Without it, a file whose
+        stored request (robot file, fs, duration, seed, excitation, spectral settings)
+        matches is reused; fit, tune and simulate always run again.
     message, progress : callable, optional
+        ``message(text)``: one line per stage and step; ``progress(fraction)``.
 
     Returns
     -------
     dict
         ``measure``, ``fit``, ``tune`` (per robot / joint summaries of the files written),
-        ``simulate`` (the :func:`run_simulate` report) and ``timing_s`` per stage.
+        ``simulate`` (the :func:`run_simulate` report), ``timing_s`` per stage and
+        ``reused`` (per robot: the measurement file was reused).
 
     Raises
     ------
     FrfidError
-        A measurement file exists without ``force``, or a stage failed.
+        A measurement file exists that does not match the request (or records none)
+        and ``force`` is false, or a stage failed.
 
     Examples
     --------
@@ -369,23 +444,37 @@ def run_pipeline(
         raise FrfidError(f"--duration {duration_s}: expected a positive duration in s")
     data = Path(data_dir)
     paths = {"master": data / "master.h5", "slave": data / "slave.h5"}
-    for path in paths.values():
-        if path.exists() and not force:
-            raise FrfidError(f"{path}: exists; use --force to measure again and replace it")
+    # Decide for both robots before measuring either: a request that an existing file
+    # does not answer stops the run here, with nothing measured or replaced.
+    plan = {name: plan_measurement(name, path, duration_s=duration_s, seed=seed + i,
+                                   force=force)
+            for i, (name, path) in enumerate(paths.items())}
     timing: dict[str, float] = {}
     t0 = time.perf_counter()
+    reused: dict[str, bool] = {}
     for i, (name, path) in enumerate(paths.items()):
-        say(f"measuring the {name} ({duration_s:g} s per joint) -> {path}")
-        measure_robot(name, path, duration_s=duration_s, seed=seed + i, force=force,
+        reuse, why = plan[name]
+        reused[name] = reuse
+        if reuse:
+            say(f"[1/4] measure: reusing {path}: {why} (--force measures again)")
+            _stage(progress, 0.0, 1.0)(0.25 * (i + 1))
+            continue
+        notice = compile_notice("rig")
+        if notice:
+            say(notice)
+        say(f"[1/4] measure: the {name} ({duration_s:g} s per joint at "
+            f"{RIG_FS_HZ:g} Hz, seed {seed + i}) -> {path}" + (f" ({why})" if why else ""))
+        measure_robot(name, path, duration_s=duration_s, seed=seed + i, force=True,
                       progress=_stage(progress, 0.25 * i, 0.25 * (i + 1)))
     timing["measure"] = time.perf_counter() - t0
     t0 = time.perf_counter()
     for name, path in paths.items():
-        say(f"fitting the {name}'s joint models -> {path}:/fit")
+        say(f"[2/4] fit: the {name}'s joint models -> {path}:/fit")
         fit_file(path)
     timing["fit"] = time.perf_counter() - t0
+    _stage(progress, 0.0, 1.0)(0.52)
     t0 = time.perf_counter()
-    say(f"tuning the slave's controllers at {bandwidth_hz:g} Hz -> {paths['slave']}:/tune")
+    say(f"[3/4] tune: the slave's controllers at {bandwidth_hz:g} Hz -> {paths['slave']}:/tune")
     tune_file(paths["slave"], bandwidth_hz)
     timing["tune"] = time.perf_counter() - t0
     _stage(progress, 0.0, 1.0)(0.55)
@@ -394,6 +483,7 @@ def run_pipeline(
         scenario, "both", rate_hz=rate_hz, seed=seed, out=out, plot_dir=plot_dir, plots=plots,
         master_path=paths["master"], slave_path=paths["slave"], bandwidth_hz=bandwidth_hz,
         duration_s=duration_s, message=say, progress=_stage(progress, 0.55, 1.0),
+        stage="[4/4] simulate",
     )
     timing["simulate"] = time.perf_counter() - t0
     summaries = stage_summaries(paths["master"], paths["slave"])
@@ -405,4 +495,5 @@ def run_pipeline(
         **summaries,
         "simulate": sim,
         "timing_s": timing,
+        "reused": reused,
     }

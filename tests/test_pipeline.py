@@ -76,8 +76,11 @@ def test_pipeline_runs_the_chain(tmp_path, scenario) -> None:
     )
     slave = tmp_path / "data" / "slave.h5"
     assert (tmp_path / "data" / "master.h5").exists() and slave.exists()
-    assert [m.split()[0] for m in said[:5]] == ["measuring", "measuring", "fitting", "fitting",
-                                                "tuning"]
+    # a line for every stage, simulate included
+    stages = [m.split(":")[0] for m in said if m.startswith("[")]
+    assert stages[:6] == ["[1/4] measure", "[1/4] measure", "[2/4] fit", "[2/4] fit",
+                          "[3/4] tune", "[4/4] simulate"]
+    assert any(m.startswith("[4/4] simulate: wrote") for m in said)
     assert fractions[-1] == pytest.approx(1.0)
     # the tuned loops cross over at the requested 3 Hz, read back from the file (the tune
     # stage designs |L| = 1 exactly on the fit: 1e-6 is rounding)
@@ -95,17 +98,55 @@ def test_pipeline_runs_the_chain(tmp_path, scenario) -> None:
     assert set(report["timing_s"]) == {"measure", "fit", "tune", "simulate"}
 
 
-def test_pipeline_refuses_to_overwrite_then_forces(tmp_path, scenario) -> None:
+def _raw(path: Path) -> tuple[bytes, str]:
+    import h5py
+
+    with h5py.File(path, "r") as f:
+        return f["experiment/joint1/y"][()].tobytes(), str(f.attrs["created"])
+
+
+def test_pipeline_reuses_matching_measurements(tmp_path, scenario) -> None:
+    import h5py
+
     kw = dict(data_dir=tmp_path, duration_s=DURATION_S, scenario=scenario,
               out=tmp_path / "r.h5", plots=False)
     first = run_pipeline(**kw)
-    before = (tmp_path / "slave.h5").read_bytes()
-    with pytest.raises(FrfidError, match=r"master.h5: exists; use --force"):
-        run_pipeline(**kw)
-    assert (tmp_path / "slave.h5").read_bytes() == before
-    second = run_pipeline(**kw, force=True)
-    # same seed, same chain: the same fits (deterministic measurement and fit)
+    assert first["reused"] == {"master": False, "slave": False}
+    raw = {name: _raw(tmp_path / f"{name}.h5") for name in ("master", "slave")}
+    said: list[str] = []
+    second = run_pipeline(**kw, message=said.append)
+    # the same request: both files reused (raw data and creation time untouched), and
+    # fit, tune and simulate ran again on them
+    assert second["reused"] == {"master": True, "slave": True}
+    assert {name: _raw(tmp_path / f"{name}.h5") for name in raw} == raw
+    assert sum("reusing" in m for m in said) == 2
+    assert any(m.startswith("[2/4] fit") for m in said)
+    assert any(m.startswith("[4/4] simulate") for m in said)
     assert [r["K"] for r in second["fit"]["slave"]] == [r["K"] for r in first["fit"]["slave"]]
+    assert second["simulate"]["metrics"] == first["simulate"]["metrics"]
+
+    # another seed: a clear error naming the field, nothing replaced
+    before = (tmp_path / "master.h5").read_bytes()
+    with pytest.raises(FrfidError, match=r"master.h5: .*--seed: 0 in the file, 5 requested"):
+        run_pipeline(**kw, seed=5)
+    assert (tmp_path / "master.h5").read_bytes() == before
+    with pytest.raises(FrfidError, match=r"--duration \(s\): 10\.0 in the file, 12\.0"):
+        run_pipeline(**{**kw, "duration_s": 12.0})
+
+    # --force measures again with the new request and records it
+    third = run_pipeline(**kw, seed=5, force=True)
+    assert third["reused"] == {"master": False, "slave": False}
+    assert _raw(tmp_path / "master.h5") != raw["master"]
+    from frfid.measure.request import read_request
+
+    assert read_request(tmp_path / "master.h5")["seed"] == 5
+    assert read_request(tmp_path / "slave.h5")["seed"] == 6
+
+    # a file that records no request (older frfid, imported): never replaced silently
+    with h5py.File(tmp_path / "slave.h5", "r+") as f:
+        del f["experiment"].attrs["request"]
+    with pytest.raises(FrfidError, match=r"slave.h5: .*records no measurement request"):
+        run_pipeline(**kw, seed=5)
 
 
 def test_cli_pipeline_json_and_bad_input(tmp_path, scenario) -> None:
@@ -117,8 +158,12 @@ def test_cli_pipeline_json_and_bad_input(tmp_path, scenario) -> None:
     report = json.loads(res.stdout)
     assert report["files"]["results"] == str(tmp_path / "r.h5")
     assert report["simulate"]["metrics"]["impedance"]["n_touches_commanded"] == 1
-    res = runner.invoke(app, [str(a) for a in args])  # files exist, no --force
-    assert res.exit_code == 2 and "use --force" in res.stderr
+    res = runner.invoke(app, [str(a) for a in args])  # same request: reused
+    assert res.exit_code == 0, res.stderr
+    assert res.stderr.count("reusing") == 2
+    res = runner.invoke(app, [str(a) for a in [*args, "--seed", "4"]])  # another request
+    assert res.exit_code == 2
+    assert "--seed: 0 in the file, 4 requested" in res.stderr and "use --force" in res.stderr
     assert "Traceback" not in res.stderr + res.stdout
     res = runner.invoke(app, ["pipeline", "--bandwidth", "0", "--data", str(tmp_path / "e")])
     assert res.exit_code == 2

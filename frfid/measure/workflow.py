@@ -238,6 +238,7 @@ def measure_robot_to_file(
             "rms_nm": list(exp.rms_nm),
             "source": "simulated rig (frfid.measure.rig)",
             "imperfections": bool(exp.imperfections),
+            **_request_attrs(robot, spec, fs_hz, duration_s, seed, spectral),
         },
         force=force,
     )
@@ -251,6 +252,26 @@ def measure_robot_to_file(
         reference=sampled_true_frf(robot, frf.freq_hz, fs_hz),
         labels=names,
     )
+
+
+def _request_attrs(
+    robot: Robot, spec: ExcitationSpec, fs_hz: float, duration_s: float, seed: int | None,
+    spectral: SpectralSettings,
+) -> dict[str, str]:
+    """``/experiment`` attrs ``request`` (JSON) and ``request_fingerprint`` (SHA-256)."""
+    import json
+
+    from frfid.measure.request import (
+        REQUEST_ATTR,
+        REQUEST_FINGERPRINT_ATTR,
+        measurement_request,
+        request_fingerprint,
+    )
+
+    req = measurement_request(robot, spec, fs_hz=fs_hz, duration_s=duration_s, seed=seed,
+                              spectral=spectral)
+    return {REQUEST_ATTR: json.dumps(req, sort_keys=True),
+            REQUEST_FINGERPRINT_ATTR: request_fingerprint(req)}
 
 
 def measure_record_to_file(

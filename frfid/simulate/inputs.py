@@ -280,6 +280,11 @@ def gather_inputs(
             tick(lo + (hi - lo) * fraction)
 
         if not path.exists():
+            from frfid.progress import compile_notice
+
+            notice = compile_notice("rig")
+            if notice:
+                say(notice)
             say(f"{path} not found: measuring the built-in {name} ({duration_s:g} s per joint)")
             measure_robot(name, path, duration_s=duration_s, seed=robot_seed,
                           progress=lambda f, s=sub: s(0.8 * f))
