@@ -107,11 +107,13 @@ def _inputs(setup: dict[str, Path]) -> list[object]:
 
 def _assert_user_error(result, *fragments: str) -> None:
     assert result.exit_code == 2, (result.exit_code, result.stdout, result.stderr)
+    # one error line, the last; stage lines ("frfid: simulate: ...") may precede it
     lines = result.stderr.strip().splitlines()
-    assert len(lines) == 1, result.stderr
-    assert lines[0].startswith("frfid: error: "), lines[0]
+    errors = [line for line in lines if line.startswith("frfid: error: ")]
+    assert len(errors) == 1 and lines[-1] == errors[0], result.stderr
+    assert all(line.startswith("frfid: ") for line in lines), result.stderr
     for frag in fragments:
-        assert frag in lines[0], (frag, lines[0])
+        assert frag in errors[0], (frag, errors[0])
     assert "Traceback" not in result.stderr + result.stdout
 
 
