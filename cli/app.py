@@ -78,13 +78,25 @@ def main(argv: list[str] | None = None) -> None:
     status 2. Called with no arguments (``frfid``, ``frfid show``), it prints the help
     of that command once, then the one-line error, and exits with status 2.
     """
+    from frfid.fileformat import install_signal_handlers
+
+    install_signal_handlers()
+    try:
+        code = _run(argv)
+    except BaseException as exc:  # noqa: BLE001 - Ctrl-C / SIGTERM, see _interrupted
+        _interrupted(exc)
+        raise
+    sys.exit(code)
+
+
+def _run(argv: list[str] | None) -> int:
     args = list(sys.argv[1:] if argv is None else argv)
     command = typer.main.get_command(app)
     if len(args) == 1 and args[0] in _NEEDS_ARGUMENTS:
         typer.echo(_help_of(command, args[0]), err=True)
         typer.echo(f"frfid: error: frfid {args[0]}: {_NEEDS_ARGUMENTS[args[0]]} "
                    f"(see 'frfid {args[0]} --help')", err=True)
-        sys.exit(2)
+        return 2
     try:
         code = command.main(args=args, prog_name="frfid", standalone_mode=False)
     except typer.Abort:
@@ -98,4 +110,32 @@ def main(argv: list[str] | None = None) -> None:
         where = ctx.command_path if ctx is not None else "frfid"
         message = " ".join(exc.format_message().split())
         typer.echo(f"frfid: error: {where}: {message} (see '{where} --help')", err=True)
-    sys.exit(code if isinstance(code, int) else 0)
+    from frfid.fileformat import signal_received
+
+    if signal_received() is not None:  # a signal some library swallowed: still not success
+        _interrupted(KeyboardInterrupt())
+    return code if isinstance(code, int) else 0
+
+
+def _interrupted(exc: BaseException) -> None:
+    """SIGINT/SIGTERM: temporary files are gone (the writers' finally blocks ran); exit
+    at once with 128 + signal (130, 143), without waiting for worker threads."""
+    import os
+    import signal
+
+    from frfid.fileformat import Interrupted, signal_received
+
+    if isinstance(exc, Interrupted):
+        signum = exc.signum
+    elif isinstance(exc, KeyboardInterrupt) or signal_received() is not None:
+        signum = signal_received() or signal.SIGINT
+    else:
+        return
+    name = signal.Signals(signum).name
+    try:
+        sys.stdout.flush()
+        sys.stderr.write(f"frfid: interrupted ({name}); no file was changed by the"
+                         " unfinished step\n")
+        sys.stderr.flush()
+    finally:
+        os._exit(128 + signum)

@@ -34,11 +34,18 @@ def fail(message: str) -> NoReturn:
 
 @contextmanager
 def user_errors() -> Iterator[None]:
-    """Turn :class:`FrfidError` into a one-line message and exit status 2."""
+    """Turn :class:`FrfidError` (and OS write errors, MemoryError) into one line, exit 2."""
     try:
         yield
     except FrfidError as exc:
         fail(str(exc))
+    except OSError as exc:  # a write (plots, folders) the stage did not map: name the file
+        from frfid.fileformat import write_error
+
+        fail(str(write_error(exc.filename or "?", exc)))
+    except MemoryError:
+        fail("out of memory: the request is larger than this machine can hold (see the"
+             " limits in docs/RELIABILITY.md)")
 
 
 def _json_default(value: Any) -> Any:

@@ -4,14 +4,36 @@ Every write is atomic: the new content goes to a temporary file in the same fold
 which then replaces the target with :func:`os.replace`. A later stage updates a file by
 copying it, adding its group to the copy and replacing the original, so the raw
 measurement data is never rewritten and a failure leaves the original untouched.
+
+The guarantees (``docs/RELIABILITY.md``):
+
+- a write failure (disk full, file too large, no permission, read-only file system) is a
+  one-line :class:`FrfidError` naming the file; the temporary file is removed and the
+  original is untouched. HDF5 writes go through a guarded Python file object, so a failed
+  write never leaves the HDF5 library with a half-closed file (which segfaulted at exit);
+- a read-modify-write update holds an exclusive lock (``fcntl.flock`` on the target
+  itself) from the copy to the replace: concurrent updates are serialised, none is lost;
+  a lock not obtained within :data:`LOCK_TIMEOUT_S` is a one-line "busy" error;
+- updates keep the target's mode (and owner), refuse read-only files and update the
+  target of a symbolic link (the link stays a link);
+- temporary files carry the writer's PID (``.<name>.<pid>.<random>.tmp.h5``); the next
+  write into that folder removes those whose process is gone (a run killed by SIGKILL);
+- a file of another kind (a measurement, a results file, a file that is not frfid's) is
+  never replaced by a write of one kind (:func:`check_output`).
 """
 
 from __future__ import annotations
 
+import contextlib
+import errno
+import fcntl
 import json
 import os
+import re
 import shutil
-import tempfile
+import signal
+import stat
+import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from datetime import UTC, datetime
@@ -23,15 +45,25 @@ import numpy as np
 
 from frfid.errors import FrfidError
 from frfid.frf import FRF
+from frfid.h5check import read_array
 
 __all__ = [
     "FORMAT_NAME",
     "FORMAT_VERSION",
+    "LOCK_TIMEOUT_S",
+    "Interrupted",
+    "check_output",
+    "file_kind",
+    "install_signal_handlers",
+    "locked",
     "open_for_reading",
     "read_frf",
     "read_frf_units",
     "read_json_attr",
+    "remove_stale_temps",
+    "signal_received",
     "update_file",
+    "write_error",
     "write_json_attr",
     "write_new_file",
     "write_root_attrs",
@@ -41,83 +73,537 @@ FORMAT_NAME = "frfid"
 FORMAT_VERSION = 1
 _FRF_OPTIONAL = ("H_sens", "S", "PS", "coherence", "H_std")
 
+#: Seconds an update waits for another frfid command's lock on the same file before it
+#: gives up with a "busy" error (environment variable ``FRFID_LOCK_TIMEOUT`` overrides).
+LOCK_TIMEOUT_S = 30.0
+
+_TEMP_RE = re.compile(r"^\..+\.(\d+)\.[A-Za-z0-9]+\.tmp\.h5$")
+
+
+# ----------------------------------------------------------------------------- signals
+
+
+class Interrupted(KeyboardInterrupt):
+    """SIGINT or SIGTERM arrived; unwinds (removing temporary files) to the CLI's exit.
+
+    A :class:`KeyboardInterrupt` (so no ``except Exception`` on the way swallows it, and
+    click turns it into its abort like Ctrl-C); ``signum`` says which signal.
+    """
+
+    def __init__(self, signum: int) -> None:
+        super().__init__(signal.Signals(signum).name)
+        self.signum = signum
+
+
+_received: list[int] = []
+
+
+def _on_signal(signum: int, frame: Any) -> None:  # noqa: ARG001
+    _received.append(signum)
+    raise Interrupted(signum)
+
+
+def install_signal_handlers() -> None:
+    """SIGINT/SIGTERM raise :class:`Interrupted`; SIGXFSZ is ignored (writes get EFBIG).
+
+    Called by the CLI's entry point (main thread only). Every write helper here removes
+    its temporary file on the way out, and checks :func:`signal_received` before it
+    replaces a target, so a signal during a write never lands a file nor is swallowed.
+    """
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        return
+    signal.signal(signal.SIGINT, _on_signal)
+    signal.signal(signal.SIGTERM, _on_signal)
+    if hasattr(signal, "SIGXFSZ"):
+        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+
+
+def signal_received() -> int | None:
+    """The first SIGINT/SIGTERM received by this process (None if none)."""
+    return _received[0] if _received else None
+
+
+def _check_signals() -> None:
+    if _received:
+        raise Interrupted(_received[0])
+
+
+# ------------------------------------------------------------------------ write errors
+
+
+def write_error(path: str | Path, exc: OSError) -> FrfidError:
+    """One line for a failed write: the file, and what the OS said (ENOSPC, EFBIG, ...)."""
+    code = errno.errorcode.get(exc.errno or 0, "")
+    reason = exc.strerror or str(exc).split("(")[0].strip() or type(exc).__name__
+    hint = {
+        errno.ENOSPC: "the disk is full",
+        errno.EFBIG: "file size limit reached",
+        errno.EDQUOT: "disk quota exceeded",
+        errno.EACCES: "permission denied",
+        errno.EPERM: "permission denied",
+        errno.EROFS: "read-only file system",
+    }.get(exc.errno or 0)
+    text = reason if hint is None or hint.lower() in reason.lower() else f"{reason}: {hint}"
+    return FrfidError(
+        f"{path}: cannot write ({text}{', ' + code if code else ''}); nothing was changed"
+    )
+
+
+class _GuardedFile:
+    """A binary file object for h5py that remembers the first OS error instead of failing.
+
+    After a failed write, later writes are dropped, so the HDF5 library can still close the
+    file (it flushes metadata on close; with the plain driver that second failure left the
+    library with a half-closed file and crashed the interpreter at exit). The caller raises
+    :attr:`error` after closing and deletes the temporary file.
+    """
+
+    def __init__(self, raw: Any) -> None:
+        self.raw = raw
+        self.error: OSError | None = None
+
+    def _guard(self, call: Callable[[], Any], fallback: Any) -> Any:
+        if self.error is not None:
+            return fallback
+        try:
+            return call()
+        except OSError as exc:
+            self.error = exc
+            return fallback
+
+    def seek(self, offset: int, whence: int = 0) -> int:
+        return self._guard(lambda: self.raw.seek(offset, whence), offset)
+
+    def tell(self) -> int:
+        return self._guard(self.raw.tell, 0)
+
+    def read(self, size: int = -1) -> bytes:
+        return self.raw.read(size)
+
+    def readinto(self, buffer: Any) -> int:
+        return self.raw.readinto(buffer)
+
+    def write(self, data: Any) -> int:
+        return self._guard(lambda: self.raw.write(data), len(memoryview(data)))
+
+    def truncate(self, size: int | None = None) -> int | None:
+        return self._guard(lambda: self.raw.truncate(size), size)
+
+    def flush(self) -> None:
+        self._guard(self.raw.flush, None)
+
+
+def _write_hdf5(tmp: Path, mode: str, fill: Callable[[h5py.File], None]) -> None:
+    """Open ``tmp`` (mode ``"w"`` or ``"r+"``), run ``fill``, close, flush to disk."""
+    with open(tmp, "w+b" if mode == "w" else "r+b") as raw:
+        guard = _GuardedFile(raw)
+        with h5py.File(guard, mode, locking=False) as f:
+            fill(f)
+        if guard.error is None:
+            guard._guard(lambda: (raw.flush(), os.fsync(raw.fileno())), None)
+        if guard.error is not None:
+            raise guard.error
+
+
+# ---------------------------------------------------------------------- temporary files
+
+
+def _pid_alive(pid: int) -> bool:
+    if pid <= 0:
+        return False
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def remove_stale_temps(folder: str | Path) -> list[Path]:
+    """Remove ``.<name>.<pid>.<random>.tmp.h5`` files of processes that are gone.
+
+    Returns
+    -------
+    list of Path
+        The files removed (a folder that cannot be listed gives an empty list).
+    """
+    removed = []
+    try:
+        entries = list(os.scandir(folder))
+    except OSError:
+        return removed
+    for entry in entries:
+        m = _TEMP_RE.match(entry.name)
+        if m is None or int(m.group(1)) == os.getpid() or _pid_alive(int(m.group(1))):
+            continue
+        with contextlib.suppress(OSError):
+            os.unlink(entry.path)
+            removed.append(Path(entry.path))
+    return removed
+
+
+def _temp_path(target: Path, mode: int | None = None) -> Path:
+    """A new empty temporary file next to ``target``, named with this process's PID."""
+    remove_stale_temps(target.parent)
+    for _ in range(100):
+        name = target.parent / f".{target.name}.{os.getpid()}.{os.urandom(4).hex()}.tmp.h5"
+        try:
+            fd = os.open(name, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o600)
+        except FileExistsError:
+            continue
+        os.close(fd)
+        if mode is None:  # a new file gets the usual mode (umask)
+            umask = os.umask(0)
+            os.umask(umask)
+            mode = 0o666 & ~umask
+        os.chmod(name, mode)
+        return name
+    raise FrfidError(f"{target}: cannot create a temporary file next to it")
+
+
+# ------------------------------------------------------------------------------ locking
+
+
+def _lock_timeout() -> float:
+    try:
+        return max(0.0, float(os.environ.get("FRFID_LOCK_TIMEOUT", LOCK_TIMEOUT_S)))
+    except ValueError:
+        return LOCK_TIMEOUT_S
+
+
+@contextmanager
+def locked(target: str | Path, timeout_s: float | None = None) -> Iterator[Path]:
+    """Hold the exclusive ``fcntl.flock`` lock of an existing file.
+
+    The lock is on the file itself (no lock files left around). A writer replaces the
+    file with a new inode, so after obtaining the lock this checks that the path still
+    names the locked inode, and locks the new one otherwise. Waits up to ``timeout_s``
+    (default :data:`LOCK_TIMEOUT_S`, or the environment variable ``FRFID_LOCK_TIMEOUT``).
+
+    Raises
+    ------
+    FrfidError
+        Not obtained in time ("busy"), or the file cannot be opened.
+    """
+    target = Path(target)
+    wait = _lock_timeout() if timeout_s is None else timeout_s
+    deadline = time.monotonic() + wait
+    while True:
+        try:
+            fd = os.open(target, os.O_RDONLY)
+        except OSError as exc:
+            raise FrfidError(f"{target}: cannot open to lock it ({exc.strerror})") from None
+        try:
+            while True:
+                try:
+                    fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+                    break
+                except BlockingIOError:
+                    if time.monotonic() >= deadline:
+                        raise FrfidError(
+                            f"{target}: busy: another frfid command is changing it (waited"
+                            f" {wait:g} s); try again when it has finished"
+                        ) from None
+                    time.sleep(0.05)
+            try:
+                same = os.stat(target).st_ino == os.fstat(fd).st_ino
+            except FileNotFoundError:
+                same = False
+            if same:
+                yield target
+                return
+        finally:
+            os.close(fd)  # releases the lock
+
+
+def _umask() -> int:
+    umask = os.umask(0)
+    os.umask(umask)
+    return umask
+
+
+# --------------------------------------------------------------------- output checking
+
+
+def file_kind(path: str | Path) -> str:
+    """What an existing file is: ``"measurement"``, ``"results"``, ``"frfid"`` (another
+    frfid file), ``"hdf5"`` (not frfid's), ``"other"`` (not HDF5) or ``"missing"``."""
+    path = Path(path)
+    if not path.exists():
+        return "missing"
+    if not path.is_file() or not h5py.is_hdf5(path):
+        return "other"
+    try:
+        with h5py.File(path, "r", locking=False) as f:
+            if _text(f.attrs.get("kind")) == "results":
+                return "results"
+            if "experiment" in f or "frf" in f:
+                return "measurement"
+            return "frfid" if _text(f.attrs.get("format")) == FORMAT_NAME else "hdf5"
+    except (OSError, KeyError, ValueError, TypeError):
+        return "other"
+
+
+def _text(value: Any) -> str | None:
+    if isinstance(value, bytes):
+        return value.decode(errors="replace")
+    return value if isinstance(value, str) else None
+
+
+def check_output(
+    path: str | Path,
+    kind: str,
+    *,
+    force: bool = False,
+    option: str = "--out",
+    inputs: tuple[str | Path, ...] = (),
+) -> Path:
+    """Check an output file before any long work; returns the path a write will replace.
+
+    Parameters
+    ----------
+    path : str or Path
+        The output file (a symbolic link is followed: its target is written).
+    kind : {"measurement", "results"}
+        What will be written. An existing file is replaced only when it is of the same
+        kind, and a measurement only with ``force`` (results are always replaced).
+    force : bool
+    option : str
+        The option named in errors.
+    inputs : tuple of paths
+        Input files of the command; the output may not be one of them.
+
+    Raises
+    ------
+    FrfidError
+        A folder, not ``.h5``, an input, a file of another kind, an existing measurement
+        without ``force``, a read-only file, or a folder that cannot be written.
+    """
+    given = Path(path)
+    if given.is_dir():
+        raise FrfidError(f"{option} {given}: is a folder; expected a file name")
+    if given.suffix.lower() not in (".h5", ".hdf5"):
+        raise FrfidError(f"{option} {given}: expected an .h5 or .hdf5 file name")
+    target = Path(os.path.realpath(given))
+    for inp in inputs:
+        if Path(inp).exists() and target == Path(os.path.realpath(inp)):
+            raise FrfidError(f"{option} {given}: is an input file of this command; choose"
+                             " another name")
+    have = file_kind(target)
+    if have != "missing":
+        if have != kind:
+            what = {"frfid": "an frfid file of another kind", "hdf5": "an HDF5 file not"
+                    " written by frfid", "other": "not an frfid file"}.get(have, f"a {have} file")
+            raise FrfidError(f"{option} {given}: exists and is {what}; refusing to replace it"
+                             f" with a {kind} file (choose another name)")
+        if kind == "measurement" and not force:
+            raise FrfidError(f"{given}: exists; use --force to replace it")
+        _check_writable_file(target, given)
+    parent = target.parent
+    while not parent.exists() and parent != parent.parent:
+        parent = parent.parent
+    if not parent.is_dir():
+        raise FrfidError(f"{option} {given}: {parent} is not a folder")
+    if not os.access(parent, os.W_OK | os.X_OK):
+        reason = "read-only file system" if _read_only_fs(parent) else "permission denied"
+        raise FrfidError(f"{option} {given}: cannot write into {parent} ({reason})")
+    return target
+
+
+def _read_only_fs(folder: Path) -> bool:
+    try:
+        return bool(os.statvfs(folder).f_flag & os.ST_RDONLY)
+    except OSError:
+        return False
+
+
+def _check_writable_file(target: Path, given: Path | None = None) -> None:
+    st = target.stat()
+    if not st.st_mode & (stat.S_IWUSR | stat.S_IWGRP | stat.S_IWOTH) or not os.access(
+        target, os.W_OK
+    ):
+        raise FrfidError(
+            f"{given or target}: read-only file (mode {stat.S_IMODE(st.st_mode):04o});"
+            " refusing to change it (chmod u+w to allow)"
+        )
+
+
+def _keep_identity(tmp: Path, target: Path) -> None:
+    """Give the temporary file the target's mode and (when allowed) owner."""
+    st = target.stat()
+    os.chmod(tmp, stat.S_IMODE(st.st_mode))
+    if st.st_uid != os.getuid() or st.st_gid != os.getgid():
+        with contextlib.suppress(OSError):
+            os.chown(tmp, st.st_uid, st.st_gid)
+            os.chmod(tmp, stat.S_IMODE(st.st_mode))  # chown may clear setuid bits
+
+
+# ------------------------------------------------------------------------------ reading
+
 
 @contextmanager
 def open_for_reading(path: str | Path) -> Iterator[h5py.File]:
-    """Open an HDF5 file read-only, with a one-line error if it is missing or not HDF5."""
+    """Open an HDF5 file read-only, with a one-line error if it is missing or not HDF5.
+
+    The file is checked first (:func:`frfid.h5check.check_file`): newer format versions,
+    external links, dangling or looping links and datasets declaring more data than the
+    file could hold are refused. Inside the ``with`` block, a malformed member that makes
+    the reader fail (a missing key, a value of the wrong type) becomes a one-line
+    :class:`FrfidError` naming the file.
+    """
+    from frfid.h5check import check_file
+
     path = Path(path)
     if not path.is_file():
         raise FrfidError(f"{path}: file not found")
     try:
-        f = h5py.File(path, "r")
+        # HDF5's own flock is off: frfid never changes a file in place, and an update
+        # holds its own exclusive lock on the target (see locked()).
+        f = h5py.File(path, "r", locking=False)
     except OSError:
         raise FrfidError(f"{path}: not an HDF5 file") from None
     try:
-        yield f
+        check_file(f, path)
+        try:
+            yield f
+        except (KeyError, ValueError, TypeError, IndexError, AttributeError,
+                json.JSONDecodeError, UnicodeDecodeError) as exc:
+            raise FrfidError(f"{path}: malformed frfid file ({_brief(exc)})") from None
+        except OSError as exc:
+            raise FrfidError(f"{path}: cannot read ({_brief(exc)})") from None
+        except MemoryError:
+            raise FrfidError(f"{path}: a dataset is too large to read into memory") from None
     finally:
         f.close()
 
 
-def _temp_path(target: Path) -> Path:
-    target.parent.mkdir(parents=True, exist_ok=True)
-    fd, name = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp.h5", dir=target.parent)
-    os.close(fd)
-    # mkstemp creates the file 0600; the replaced target should get the usual mode (umask).
-    umask = os.umask(0)
-    os.umask(umask)
-    os.chmod(name, 0o666 & ~umask)
-    return Path(name)
+def _brief(exc: BaseException) -> str:
+    text = " ".join(str(exc).split()) or type(exc).__name__
+    return text if len(text) <= 160 else text[:157] + "..."
+
+
+# ------------------------------------------------------------------------------ writing
 
 
 def write_new_file(
-    path: str | Path, fill: Callable[[h5py.File], None], force: bool = False
+    path: str | Path,
+    fill: Callable[[h5py.File], None],
+    force: bool = False,
+    kind: str | None = None,
 ) -> Path:
     """Create an HDF5 file atomically.
 
     Parameters
     ----------
     path : str or Path
-        Target file; its folder is created if needed.
+        Target file; its folder is created if needed. A symbolic link is followed.
     fill : callable
         ``fill(h5file)`` writes the content into the open (temporary) file.
     force : bool
         Replace an existing file; otherwise an existing target is an error.
+    kind : {"measurement", "results"}, optional
+        What is written: with it, :func:`check_output` refuses to replace a file of
+        another kind.
 
     Returns
     -------
     Path
         The target path.
+
+    Raises
+    ------
+    FrfidError
+        The target exists (without ``force``), is of another kind or read-only, or the
+        write failed (the message names the file; nothing is left behind).
     """
     path = Path(path)
-    if path.exists() and not force:
-        raise FrfidError(f"{path}: exists; use --force to replace it")
-    tmp = _temp_path(path)
+    if kind is not None:
+        target = check_output(path, kind, force=force, option=str(path) + ":")
+    else:
+        if path.exists() and not force:
+            raise FrfidError(f"{path}: exists; use --force to replace it")
+        target = Path(os.path.realpath(path))
+        if target.exists():
+            _check_writable_file(target, path)
     try:
-        with h5py.File(tmp, "w") as f:
-            fill(f)
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
+        target.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise write_error(target.parent, exc) from None
+    with locked(target) if target.exists() else contextlib.nullcontext(target):
+        tmp = None
+        try:
+            tmp = _temp_path(target)
+            if target.exists():
+                _keep_identity(tmp, target)
+            _write_hdf5(tmp, "w", fill)
+            _check_signals()
+            _land(tmp, target, replace=force)
+        except OSError as exc:
+            raise write_error(path, exc) from None
+        finally:
+            if tmp is not None:
+                tmp.unlink(missing_ok=True)
     return path
 
 
-def update_file(path: str | Path, change: Callable[[h5py.File], None]) -> Path:
-    """Change an existing HDF5 file atomically (copy, change the copy, replace).
+def _land(tmp: Path, target: Path, replace: bool) -> None:
+    """Move the finished temporary file onto the target.
 
-    ``change(h5file)`` receives the copy opened read/write. If it raises, the original
-    file is left exactly as it was.
+    Without ``replace`` the target must still be absent: a hard link creates it only if
+    it does not exist (two concurrent runs cannot both land a new measurement).
+    """
+    if replace:
+        os.replace(tmp, target)
+        return
+    try:
+        os.link(tmp, target)
+    except FileExistsError:
+        raise FrfidError(f"{target}: exists (written meanwhile by another command); use"
+                         " --force to replace it") from None
+    except OSError as exc:
+        if exc.errno not in (errno.EPERM, errno.ENOTSUP, errno.EXDEV, errno.EMLINK):
+            raise
+        if target.exists():
+            raise FrfidError(f"{target}: exists; use --force to replace it") from None
+        os.replace(tmp, target)
+
+
+def update_file(path: str | Path, change: Callable[[h5py.File], None]) -> Path:
+    """Change an existing HDF5 file atomically (lock, copy, change the copy, replace).
+
+    ``change(h5file)`` receives the copy opened read/write, taken while the lock is held,
+    so concurrent updates of one file are serialised and none is lost. If it raises, the
+    original file is left exactly as it was. The file keeps its mode and owner; a
+    symbolic link is followed (the target is updated, the link kept); a read-only file
+    is refused.
+
+    Raises
+    ------
+    FrfidError
+        Missing, not HDF5, malformed, read-only, busy, or the write failed.
     """
     path = Path(path)
+    target = Path(os.path.realpath(path))
     with open_for_reading(path):
         pass
-    tmp = _temp_path(path)
-    try:
-        shutil.copyfile(path, tmp)
-        with h5py.File(tmp, "r+") as f:
-            change(f)
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
+    _check_writable_file(target, path)
+    with locked(target):
+        tmp = None
+        try:
+            tmp = _temp_path(target, stat.S_IMODE(target.stat().st_mode))
+            shutil.copyfile(target, tmp)
+            _keep_identity(tmp, target)
+            _write_hdf5(tmp, "r+", change)
+            _check_signals()
+            os.replace(tmp, target)
+        except OSError as exc:
+            raise write_error(path, exc) from None
+        finally:
+            if tmp is not None:
+                tmp.unlink(missing_ok=True)
     return path
 
 
@@ -138,11 +624,28 @@ def write_json_attr(obj: h5py.Group | h5py.Dataset, name: str, value: Any) -> No
 
 
 def read_json_attr(obj: h5py.Group | h5py.Dataset, name: str, default: Any = None) -> Any:
-    """Read an attribute written by :func:`write_json_attr`."""
+    """Read an attribute written by :func:`write_json_attr`.
+
+    Raises
+    ------
+    FrfidError
+        Not text, or not valid JSON (the message names the file, the object, the attr).
+    """
     if name not in obj.attrs:
         return default
     raw = obj.attrs[name]
-    return json.loads(raw.decode() if isinstance(raw, bytes) else str(raw))
+    where = f"{obj.file.filename}: {obj.name}.attrs[{name!r}]"
+    if isinstance(raw, bytes):
+        try:
+            raw = raw.decode()
+        except UnicodeDecodeError:
+            raise FrfidError(f"{where}: expected UTF-8 JSON text") from None
+    if not isinstance(raw, str):
+        raise FrfidError(f"{where}: expected JSON text, got {type(raw).__name__}")
+    try:
+        return json.loads(raw)
+    except (json.JSONDecodeError, RecursionError) as exc:
+        raise FrfidError(f"{where}: not valid JSON ({exc})") from None
 
 
 def _json_default(value: Any) -> Any:
@@ -194,11 +697,11 @@ def read_frf(path: str | Path) -> FRF:
         for key in ("freq", "H"):
             if key not in g:
                 raise FrfidError(f"{path}: /frf/{key}: missing")
-        freq = np.asarray(g["freq"][()], dtype=float)
-        H = np.asarray(g["H"][()])
-        if freq.ndim != 1 or freq.size < 1:
+        freq = read_array(g, "freq", ndim=1).astype(float)
+        H = read_array(g, "H", ndim=3, kinds="biufc", finite=False)  # NaN lines: fit skips them
+        if freq.size < 1:
             raise FrfidError(f"{path}: /frf/freq: expected a 1-D array of frequencies in Hz")
-        if H.ndim != 3 or H.shape[2] != freq.size:
+        if H.shape[2] != freq.size:
             raise FrfidError(
                 f"{path}: /frf/H: expected shape (n_out, n_in, {freq.size}), got {H.shape}"
             )
@@ -207,5 +710,11 @@ def read_frf(path: str | Path) -> FRF:
         extra = {}
         for key in _FRF_OPTIONAL:
             if key in g:
-                extra[key] = np.asarray(g[key][()])
+                arr = read_array(g, key, kinds="biufc", finite=False)
+                same = key not in ("S", "PS")
+                if (arr.shape != H.shape) if same else (arr.ndim != 3 or arr.shape[2] != freq.size):
+                    want = H.shape if same else f"(n, m, {freq.size})"
+                    raise FrfidError(f"{path}: /frf/{key}: expected shape {want}, got {arr.shape}")
+                extra[key] = arr
     return FRF(freq, H, **extra)
+

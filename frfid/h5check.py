@@ -1,0 +1,247 @@
+"""The strict part of every HDF5 read: the file's shape checked before its content is used.
+
+:func:`check_file` runs when :func:`frfid.fileformat.open_for_reading` opens a file, so
+every stage's reader gets it:
+
+- a ``format_version`` newer than this frfid reads (:data:`frfid.fileformat.FORMAT_VERSION`)
+  is refused with a message (frfid would otherwise rewrite it as an older version);
+- external links (data in another file), soft links that do not resolve (dangling or
+  looping) and hard-link cycles are refused;
+- a dataset declaring more data than its file could plausibly hold (a 20 KB file that
+  declares 2**40 lines) is refused before anything is allocated, as is one above
+  :data:`MAX_DATASET_BYTES`.
+
+The typed accessors (:func:`attr_float`, :func:`attr_text`, :func:`read_array`) validate
+type, shape, dtype, finiteness and size, and name ``file: /group/member`` in the error.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from pathlib import Path
+from typing import Any
+
+import h5py
+import numpy as np
+
+from frfid.errors import FrfidError
+
+__all__ = [
+    "MAX_DATASET_BYTES",
+    "MAX_MEMBERS",
+    "attr_float",
+    "attr_text",
+    "check_file",
+    "read_array",
+]
+
+#: Largest dataset frfid reads or accepts in a file, bytes (64 GiB: a 3000 s record at
+#: 4 kHz of 12 float64 channels is 1.2 GB).
+MAX_DATASET_BYTES = 64 * 2**30
+#: A dataset may declare at most this many times its file's size (a compressed dataset
+#: of constant values is the legitimate extreme), or _SPARSE_FLOOR_BYTES, whichever is larger.
+SPARSE_FACTOR = 4096
+_SPARSE_FLOOR_BYTES = 256 * 2**20
+#: Most groups + datasets walked in one file (frfid files hold a few hundred).
+MAX_MEMBERS = 100_000
+_MAX_DEPTH = 32
+
+
+def check_file(f: h5py.File, path: str | Path) -> None:
+    """Refuse newer format versions, external/broken links and impossible datasets.
+
+    Raises
+    ------
+    FrfidError
+        The message names the file and the member.
+    """
+    from frfid.fileformat import FORMAT_NAME, FORMAT_VERSION
+
+    path = Path(path)
+    fmt = f.attrs.get("format")
+    fmt = fmt.decode(errors="replace") if isinstance(fmt, bytes) else fmt
+    if fmt == FORMAT_NAME and "format_version" in f.attrs:
+        raw = f.attrs["format_version"]
+        try:
+            version = int(np.asarray(raw).item())
+            ok = float(np.asarray(raw).item()) == version
+        except (TypeError, ValueError, OverflowError):
+            ok = False
+        if not ok:
+            raise FrfidError(f"{path}: format_version: expected an integer, got {raw!r}")
+        if version > FORMAT_VERSION:
+            raise FrfidError(
+                f"{path}: format_version {version} is newer than this frfid reads"
+                f" ({FORMAT_VERSION}); upgrade frfid to use this file"
+            )
+        if version < 1:
+            raise FrfidError(f"{path}: format_version: expected >= 1, got {version}")
+    try:
+        size = os.path.getsize(path)
+    except OSError:
+        size = 0
+    limit = min(MAX_DATASET_BYTES, max(SPARSE_FACTOR * size, _SPARSE_FLOOR_BYTES))
+    _walk(f, path, limit, set(), [0], 0)
+
+
+def _walk(g: h5py.Group, path: Path, limit: int, seen: set[int], count: list[int],
+          depth: int) -> None:
+    if depth > _MAX_DEPTH:
+        raise FrfidError(f"{path}: {g.name}: nested deeper than {_MAX_DEPTH} groups")
+    addr = h5py.h5o.get_info(g.id).addr
+    if addr in seen:
+        raise FrfidError(f"{path}: {g.name}: a hard link loop (a group contains itself)")
+    seen.add(addr)
+    for name in g:
+        count[0] += 1
+        if count[0] > MAX_MEMBERS:
+            raise FrfidError(f"{path}: more than {MAX_MEMBERS} groups and datasets")
+        where = f"{g.name.rstrip('/')}/{name}"
+        link = g.get(name, getlink=True)
+        if isinstance(link, h5py.ExternalLink):
+            raise FrfidError(
+                f"{path}: {where}: an external link (to {link.filename}:{link.path});"
+                " frfid reads only data inside the file"
+            )
+        try:
+            obj = g.get(name)
+        except (KeyError, RuntimeError, OSError, ValueError):
+            obj = None
+        if obj is None:
+            raise FrfidError(f"{path}: {where}: a link that does not resolve (dangling or a loop)")
+        if isinstance(link, h5py.SoftLink):
+            continue  # its target is walked where it is hard-linked
+        if isinstance(obj, h5py.Group):
+            _walk(obj, path, limit, seen, count, depth + 1)
+        elif isinstance(obj, h5py.Dataset):
+            _check_dataset(obj, path, where, limit)
+
+
+def _check_dataset(ds: h5py.Dataset, path: Path, where: str, limit: int) -> None:
+    shape = ds.shape
+    if shape is None:  # empty (null dataspace)
+        return
+    itemsize = max(int(ds.dtype.itemsize), 1)
+    declared = math.prod(int(n) for n in shape) * itemsize
+    if declared > limit:
+        raise FrfidError(
+            f"{path}: {where}: declares shape {shape} ({declared / 2**30:.3g} GiB), more"
+            f" than the file can hold; refusing to read it"
+        )
+
+
+def _name(obj: h5py.HLObject) -> str:
+    return f"{obj.file.filename}: {obj.name}"
+
+
+def attr_float(obj: h5py.HLObject, key: str, *, positive: bool = False,
+               default: Any = ..., lo: float | None = None, hi: float | None = None) -> float:
+    """A finite real scalar attribute (``obj.attrs[key]``), range-checked.
+
+    Raises
+    ------
+    FrfidError
+        ``file: /group.attrs[key]: expected ..., got ...``.
+    """
+    where = f"{_name(obj)}.attrs[{key!r}]"
+    if key not in obj.attrs:
+        if default is ...:
+            raise FrfidError(f"{where}: missing")
+        return default
+    raw = obj.attrs[key]
+    try:
+        arr = np.asarray(raw)
+        value = float(arr.item()) if arr.size == 1 and arr.dtype.kind in "biuf" else None
+    except (TypeError, ValueError, OverflowError):
+        value = None
+    ok = value is not None and math.isfinite(value)
+    if ok and positive:
+        ok = value > 0
+    if ok and lo is not None:
+        ok = value >= lo
+    if ok and hi is not None:
+        ok = value <= hi
+    if not ok:
+        kind = "a positive finite number" if positive else "a finite number"
+        rng = "" if lo is None and hi is None else f" in [{lo}, {hi}]"
+        raise FrfidError(f"{where}: expected {kind}{rng}, got {_short(raw)}")
+    return value  # type: ignore[return-value]
+
+
+def attr_text(obj: h5py.HLObject, key: str, default: Any = ...) -> str:
+    """A string attribute (bytes decoded as UTF-8)."""
+    where = f"{_name(obj)}.attrs[{key!r}]"
+    if key not in obj.attrs:
+        if default is ...:
+            raise FrfidError(f"{where}: missing")
+        return default
+    raw = obj.attrs[key]
+    if isinstance(raw, bytes):
+        try:
+            return raw.decode()
+        except UnicodeDecodeError:
+            raise FrfidError(f"{where}: expected UTF-8 text") from None
+    if isinstance(raw, str):
+        return raw
+    raise FrfidError(f"{where}: expected a string, got {_short(raw)}")
+
+
+def read_array(
+    obj: h5py.Group,
+    key: str,
+    *,
+    ndim: int | tuple[int, ...] | None = None,
+    kinds: str = "biuf",
+    finite: bool = True,
+    max_bytes: int = MAX_DATASET_BYTES,
+) -> np.ndarray:
+    """Read a numeric dataset after checking its dtype, rank and size (before allocating).
+
+    Parameters
+    ----------
+    obj : h5py.Group
+    key : str
+        Member name.
+    ndim : int or tuple of int, optional
+        Allowed ranks.
+    kinds : str
+        Allowed numpy dtype kinds (``"biuf"`` real, ``"c"`` complex).
+    finite : bool
+        Refuse NaN/inf.
+    max_bytes : int
+        Refuse larger datasets.
+
+    Raises
+    ------
+    FrfidError
+        Missing, not a dataset, wrong dtype/rank, too large or non-finite.
+    """
+    where = f"{obj.file.filename}: {obj.name.rstrip('/')}/{key}"
+    if key not in obj:
+        raise FrfidError(f"{where}: missing")
+    ds = obj[key]
+    if not isinstance(ds, h5py.Dataset):
+        raise FrfidError(f"{where}: expected a dataset, got a group")
+    if ds.dtype.kind not in kinds:
+        want = {"biuf": "real numbers", "biufc": "numbers", "c": "complex numbers"}.get(
+            kinds, f"dtype kind in {kinds!r}")
+        raise FrfidError(f"{where}: expected {want}, got dtype {ds.dtype}")
+    shape = ds.shape or ()
+    allowed = (ndim,) if isinstance(ndim, int) else ndim
+    if allowed is not None and len(shape) not in allowed:
+        raise FrfidError(f"{where}: expected {' or '.join(map(str, allowed))}-D, got shape {shape}")
+    nbytes = math.prod(shape) * ds.dtype.itemsize
+    if nbytes > max_bytes:
+        raise FrfidError(f"{where}: {nbytes / 2**30:.3g} GiB is more than frfid reads"
+                         f" ({max_bytes / 2**30:.3g} GiB)")
+    arr = ds[()]
+    arr = np.asarray(arr)
+    if finite and arr.dtype.kind in "fc" and not np.all(np.isfinite(arr)):
+        raise FrfidError(f"{where}: expected finite values (found NaN or inf)")
+    return arr
+
+
+def _short(value: Any) -> str:
+    text = repr(value)
+    return text if len(text) <= 60 else text[:57] + "..."
