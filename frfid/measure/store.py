@@ -233,7 +233,7 @@ def write_measurement(
         _write_frf(f, frf, settings, frf_units)
 
     try:
-        return write_new_file(path, fill, force=force)
+        return write_new_file(path, fill, force=force, kind="measurement")
     except OSError as exc:  # unwritable folder, disk full, a file where a folder should be
         raise FrfidError(f"{path}: cannot write ({exc.strerror or exc})") from None
 

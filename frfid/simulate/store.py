@@ -189,7 +189,7 @@ def write_results(
             write_json_attr(g, "events", _jsonable(getattr(run, "events", None)))
             write_json_attr(g, "diagnostics", _jsonable(getattr(run, "diagnostics", None) or {}))
 
-    write_new_file(path, fill, force=True)
+    write_new_file(path, fill, force=True, kind="results")
     return existed
 
 
