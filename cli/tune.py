@@ -32,6 +32,11 @@ class Basis(StrEnum):
     frf = "frf"
 
 
+class NotchMode(StrEnum):
+    none = "none"
+    auto = "auto"
+
+
 def register(app: typer.Typer) -> None:
     """Add ``tune`` to the application."""
     app.command("tune")(tune)
@@ -93,6 +98,13 @@ def tune(
         float,
         typer.Option(help="FRF lines with a lower coherence are not used (0 keeps all)."),
     ] = 0.8,
+    notch: Annotated[
+        NotchMode,
+        typer.Option(help="auto: find the flexible modes on the measured FRF (resonance peaks"
+                     " above 2x the bandwidth), notch each, design the loop on the notched"
+                     " plant and check GM >= 6 dB at every phase crossover on the FRF"
+                     " (docs/TUNE.md)."),
+    ] = NotchMode.none,
     best_effort: Annotated[
         bool,
         typer.Option("--best-effort", help="When the phase-margin target is out of reach, save"
@@ -143,7 +155,8 @@ def tune(
         results = []
         with progress_bar("tuning", enabled=not json_out) as update:
             for i, plant in enumerate(plants):
-                results.append(tune_joint(plant, spec, on.value, rate, best_effort))
+                results.append(tune_joint(plant, spec, on.value, rate, best_effort,
+                                          notch.value))
                 update((i + 1) / len(plants))
         pngs = [plot_tune(r, plot / f"tune_{r.plant.name}.png") for r in results] if plot else []
         problems = [p for r in results for p in r.problems]
@@ -238,5 +251,16 @@ def _print_table(r: Any) -> None:
         f" {d.lead_phase_deg:.1f} deg)",
         markup=False, highlight=False,
     )
+    nd = r.notch_design
+    if nd is not None:
+        modes = ", ".join(f"{m.f_hz:.3g} Hz ({m.prominence_db:.1f} dB, zeta {m.zeta:.3f})"
+                          for m in nd.modes) or "none"
+        console.print(f"  flexible modes on the FRF: {modes}", markup=False, highlight=False)
+        for n in nd.notches:
+            console.print(f"  notch {n.f_hz:.4g} Hz: zeta_z {n.zeta_z:.4g}, zeta_p {n.zeta_p:.4g}"
+                          f" (depth {n.depth_db:.1f} dB, width {n.width_hz:.3g} Hz)",
+                          markup=False, highlight=False)
+        for line in nd.log:
+            console.print(f"  repair: {line}", markup=False, highlight=False)
     if not d.feasible:
         console.print(f"  {d.message}", markup=False, highlight=False)

@@ -43,6 +43,7 @@ from frfid.tune.margins import (
     model_grid,
     tf_response,
 )
+from frfid.tune.notch import NotchDesign, NotchSettings, design_with_notches
 
 __all__ = ["JointPlant", "TuneResult", "tune_joint"]
 
@@ -111,6 +112,8 @@ class TuneResult:
     sampled_stable : bool or None
         Sampled loop stable (exact, from the ZOH-discretised model; None without one).
     problems, warnings : list of str
+    notch_design : NotchDesign or None
+        With ``notch="auto"``: the modes found, the notches and the repairs made.
     """
 
     plant: JointPlant
@@ -124,6 +127,7 @@ class TuneResult:
     sampled_stable: bool | None
     problems: list[str] = field(default_factory=list)
     warnings: list[str] = field(default_factory=list)
+    notch_design: NotchDesign | None = None
 
     @property
     def ok(self) -> bool:
@@ -163,6 +167,11 @@ class TuneResult:
             "best_phase_margin_deg": self.design.best_phase_margin_deg,
             "params_rad_s": self.design.params.as_dict(),
             "chain": self.design.chain.to_dict(),
+            "notch": "auto" if self.notch_design is not None else "none",
+            "notches": ([n.to_dict() for n in self.notch_design.notches]
+                        if self.notch_design is not None else []),
+            "flexible_modes": ([m.as_dict() for m in self.notch_design.modes]
+                               if self.notch_design is not None else []),
             "settings": self.design.spec.as_dict(),
             "margins_model": self.margins_model.as_dict() if self.margins_model else None,
             "margins_frf": self.margins_frf.as_dict() if self.margins_frf else None,
@@ -234,6 +243,8 @@ def tune_joint(
     on: str = "model",
     rate_hz: float = DEFAULT_RATE_HZ,
     accept_best: bool = False,
+    notch: str = "none",
+    notch_settings: NotchSettings | None = None,
 ) -> TuneResult:
     """Design one joint's controller and check it on the model, the FRF and sampled.
 
@@ -248,6 +259,11 @@ def tune_joint(
     accept_best : bool
         With an infeasible phase-margin target, keep the best achievable design (a
         warning) instead of reporting a problem.
+    notch : {"none", "auto"}
+        ``"auto"``: find the flexible modes on the FRF, notch them and design the loop
+        on the notched plant (:func:`frfid.tune.notch.design_with_notches`); notches
+        that do not reach the margins are a problem.
+    notch_settings : NotchSettings, optional
 
     Returns
     -------
@@ -267,7 +283,14 @@ def tune_joint(
     >>> r.ok, round(r.margins.phase_margin_deg, 6)
     (True, 45.0)
     """
-    design = _design(plant, spec, on)
+    notch_design = None
+    if notch == "auto":
+        notch_design = design_with_notches(plant, spec, on, notch_settings, rate_hz)
+        design = notch_design.design
+    elif notch == "none":
+        design = _design(plant, spec, on)
+    else:
+        raise FrfidError(f"--notch: expected 'none' or 'auto', got {notch!r}")
     fc = spec.bandwidth_hz
     controller = design.controller
     controller_d = discretize(controller, rate_hz, prewarp_hz=fc)
@@ -288,7 +311,7 @@ def tune_joint(
         )
     pm_s, stable_s = _sampled_checks(plant, controller, controller_d, fc, on)
     result = TuneResult(plant, design, controller, controller_d, rate_hz, mm, mf, pm_s,
-                        stable_s)
+                        stable_s, notch_design=notch_design)
     _judge(result, accept_best)
     return result
 
@@ -309,6 +332,8 @@ def _judge(r: TuneResult, accept_best: bool) -> None:
                 f"{name}: {d.message}; lower --bandwidth or --phase-margin, or pass"
                 " --best-effort to keep the best achievable"
             )
+    if r.notch_design is not None and not r.notch_design.met:
+        r.problems.append(r.notch_design.message)
     basis = r.margins
     what = "its model" if d.designed_on == "model" else "the measured FRF"
     if basis.stable is False:

@@ -203,7 +203,8 @@ def _write_one(g: h5py.Group, r: TuneResult, created: str, version: str) -> None
     g.attrs["feasible"] = bool(r.design.feasible)
     g.attrs["phase_margin_sampled"] = _none_to_nan(r.phase_margin_sampled_deg)
     write_json_attr(g, "settings", {**r.design.spec.as_dict(), "rate_hz": r.rate_hz,
-                                    "designed_on": r.design.designed_on})
+                                    "designed_on": r.design.designed_on,
+                                    "notch": "auto" if r.notch_design is not None else "none"})
     write_json_attr(g, "margins", {"model": s["margins_model"], "frf": s["margins_frf"]})
     write_json_attr(g, "warnings", r.warnings)
     g.attrs["chain"] = chain.to_json()
