@@ -86,7 +86,7 @@ def main() -> None:
             mf = margins_from_frf(f, loop(2j * np.pi * f), 2)
             d_pm.append(abs(m.phase_margin_deg - pm))
             d_gm.append(abs(m.gain_margin_upper_db - 20 * np.log10(gm)))
-            d_ms.append(abs(m.modulus_margin_db + 20 * np.log10(sm)))
+            d_ms.append(abs(m.peak_sensitivity_db + 20 * np.log10(sm)))
             d_pm_frf.append(abs(mf.phase_margin_deg - pm))
     print(f"  frfid on the model:  PM {max(d_pm):.2e} deg, GM {max(d_gm):.2e} dB, "
           f"peak|S| {max(d_ms):.2e} dB")
@@ -108,7 +108,7 @@ def main() -> None:
                   f"{_fmt(mm.phase_margin_deg, 8)}{_fmt(mf.phase_margin_deg, 8)}"
                   f"{_fmt(mm.gain_margin_upper_db, 8)}{_fmt(mf.gain_margin_upper_db, 8)}"
                   f"{_fmt(mf.gain_margin_lower_db, 8) if mf.gain_margin_lower_db else '       -'}"
-                  f"{_fmt(mm.modulus_margin_db, 8)}{_fmt(mf.modulus_margin_db, 8)}"
+                  f"{_fmt(mm.peak_sensitivity_db, 8)}{_fmt(mf.peak_sensitivity_db, 8)}"
                   f"{_fmt(mm.closed_loop_bandwidth_hz, 8)}{_fmt(mf.closed_loop_bandwidth_hz, 8)}"
                   f"  {mm.stable} | {mf.stable}, {pcs}")
 

@@ -183,6 +183,18 @@ def fit(
         console.print(f"wrote {p}", markup=False)
 
 
+def _hold_text(settings: dict[str, Any], known_delay_s: float) -> str:
+    """Which input kind was assumed and what hold delay that removed (docs/IMPORT.md)."""
+    kind = settings.get("input_kind")
+    if known_delay_s:
+        return f"held command: 1/(2 fs) = {known_delay_s * 1e3:.4g} ms removed"
+    if kind == "command":
+        return "held command: none removed (--no-zoh)"
+    if kind == "measured":
+        return "measured: none (no hold)"
+    return "unknown (no /experiment): none"
+
+
 def _pm(value: float, std: float) -> str:
     return f"{value:.4g} ± {std:.2g}"
 
@@ -198,8 +210,7 @@ def _print_table(fits: Any) -> None:
         lo, hi = res.band_hz
         table.add_row("band (Hz)", f"{lo:.3g}-{hi:.3g} ({q.n_lines} lines; {res.band_rule})")
         table.add_row("weighting", res.weighting)
-        if res.known_delay_s:
-            table.add_row("ZOH delay removed", f"{res.known_delay_s * 1e3:.4g} ms")
+        table.add_row("input, hold delay", _hold_text(fits.settings, res.known_delay_s))
         table.add_row("ARE / MRE", f"{q.are:.2%} / {q.mre:.2%}")
         chi = "-" if q.chi2 is None else f"{q.chi2:.3g} ({q.verdict})"
         table.add_row("chi2", chi)

@@ -35,6 +35,11 @@ class Shaping(StrEnum):
     pink = "pink"
 
 
+class InputKind(StrEnum):
+    measured = "measured"
+    command = "command"
+
+
 DEFAULT_FS_HZ = 4000.0
 DEFAULT_DURATION_S = 100.0
 DEFAULT_BAND_HZ = (0.1, 200.0)
@@ -91,6 +96,17 @@ def measure(
         str | None,
         typer.Option(
             help="With --from: the plant output y, NAME or NAME[k].", show_default=False
+        ),
+    ] = None,
+    input_kind: Annotated[
+        InputKind | None,
+        typer.Option(
+            help="With --from: what --input is. measured: a sampled measurement like the"
+            " output (force cell, torque sensor), no hold delay; command: the held"
+            " (zero-order-hold) output of a sampled controller, the fit then removes the"
+            " hold delay 1/(2 fs). Stored in the file (/experiment attr input_kind)."
+            " Default: measured.",
+            show_default=False,
         ),
     ] = None,
     fs: Annotated[
@@ -214,8 +230,12 @@ def measure(
                 multisine_period_s=period if excitation_kind is ExcitationKind.multisine else None,
                 transient_periods=transient_periods,
                 force=force,
+                input_kind=(input_kind or InputKind.measured).value,
             )
         else:
+            if input_kind is not None:
+                raise FrfidError("--input-kind: only with --from FILE (the rig's input is"
+                                 " always its held controller output)")
             for name, value in import_options:
                 if value is not None:
                     raise FrfidError(f"{name}: only with --from FILE (importing a record)")

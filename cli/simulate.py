@@ -304,6 +304,6 @@ def _print_stages(report: dict[str, Any]) -> None:
                 robot, row["joint"], num(row.get("K"), ".4g"), num(row.get("tau"), ".4g"),
                 num(row.get("are"), ".3g"), num(tune.get("crossover_hz"), ".3g", " Hz"),
                 num(tune.get("phase_margin_deg"), ".3g", " deg"),
-                num(tune.get("modulus_margin_db"), ".3g", " dB"),
+                num(tune.get("peak_sensitivity_db"), ".3g", " dB"),
             )
     console.print(table)

@@ -1,4 +1,8 @@
-"""The frfid HDF5 file (format version 1, documented in ``docs/FORMAT.md``).
+"""The frfid HDF5 file (format version 2, documented in ``docs/FORMAT.md``).
+
+Version 2 (this one) differs from version 1 in the ``/tune`` margins (``modulus_margin``
+is 1/Ms, the peak of |S| is ``peak_sensitivity_db``) and adds ``/experiment`` attr
+``input_kind``; the readers of every stage still read version-1 files.
 
 Every write is atomic: the new content goes to a temporary file in the same folder,
 which then replaces the target with :func:`os.replace`. A later stage updates a file by
@@ -46,6 +50,7 @@ import numpy as np
 from frfid.errors import FrfidError
 from frfid.frf import FRF
 from frfid.h5check import read_array
+from frfid.inputkind import read_input_kind
 
 __all__ = [
     "FORMAT_NAME",
@@ -57,6 +62,7 @@ __all__ = [
     "install_signal_handlers",
     "locked",
     "open_for_reading",
+    "mark_format_version",
     "read_frf",
     "read_frf_units",
     "read_json_attr",
@@ -70,7 +76,7 @@ __all__ = [
 ]
 
 FORMAT_NAME = "frfid"
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
 _FRF_OPTIONAL = ("H_sens", "S", "PS", "coherence", "H_std")
 
 #: Seconds an update waits for another frfid command's lock on the same file before it
@@ -618,6 +624,14 @@ def write_root_attrs(f: h5py.File, robot: str) -> None:
     f.attrs["frfid_version"] = __version__
 
 
+def mark_format_version(f: h5py.File) -> None:
+    """Set an frfid file's root ``format_version`` to this version (a stage that writes a
+    version-2 group into an older file upgrades its label; files without frfid root
+    attrs, e.g. an analyser export holding only ``/frf``, are left without them)."""
+    if f.attrs.get("format") in (FORMAT_NAME, FORMAT_NAME.encode()):
+        f.attrs["format_version"] = FORMAT_VERSION
+
+
 def write_json_attr(obj: h5py.Group | h5py.Dataset, name: str, value: Any) -> None:
     """Store a JSON-serialisable value as a string attribute."""
     obj.attrs[name] = json.dumps(value, default=_json_default)
@@ -682,6 +696,9 @@ def read_frf(path: str | Path) -> FRF:
     Returns
     -------
     FRF
+        With ``fs_hz`` (``/experiment`` attr ``fs``) and ``input_kind``
+        (:func:`frfid.inputkind.read_input_kind`), so ``FRF.hold_delay_s`` is the hold
+        delay the fit removes.
 
     Raises
     ------
@@ -716,5 +733,13 @@ def read_frf(path: str | Path) -> FRF:
                     want = H.shape if same else f"(n, m, {freq.size})"
                     raise FrfidError(f"{path}: /frf/{key}: expected shape {want}, got {arr.shape}")
                 extra[key] = arr
-    return FRF(freq, H, **extra)
+        kind, _ = read_input_kind(f)
+        fs = f["experiment"].attrs.get("fs") if "experiment" in f else None
+    try:
+        fs_hz = float(np.asarray(fs, dtype=float).reshape(()))
+    except (TypeError, ValueError):
+        fs_hz = None
+    if fs_hz is not None and not (np.isfinite(fs_hz) and fs_hz > 0):
+        fs_hz = None
+    return FRF(freq, H, **extra, fs_hz=fs_hz, input_kind=kind)
 

@@ -42,6 +42,13 @@ class FRF:
         Coherence between the excitation of input j and output i, in [0, 1].
     H_std : ndarray, shape (n_out, n_in, F), optional
         Standard deviation of the complex estimate ``H`` per line (same units as H).
+    fs_hz : float, optional
+        Sample rate of the record the FRF was estimated from, Hz (None: unknown).
+    input_kind : {"command", "measured"} or None
+        What the input channel u is: ``"command"``, the held (zero-order-hold) output of a
+        sampled controller, so H carries the hold's delay 1/(2 fs) relative to the
+        continuous plant; ``"measured"``, a sampled measurement like y, so it does not
+        (:attr:`hold_delay_s` is 0). None: unknown (treated as measured).
 
     Examples
     --------
@@ -58,6 +65,8 @@ class FRF:
     PS: np.ndarray | None = None
     coherence: np.ndarray | None = None
     H_std: np.ndarray | None = None
+    fs_hz: float | None = None
+    input_kind: str | None = None
 
     def __post_init__(self) -> None:
         self.freq_hz = np.asarray(self.freq_hz, dtype=float)
@@ -67,6 +76,22 @@ class FRF:
                 f"FRF: expected freq_hz (F,) and H (n_out, n_in, F), got {self.freq_hz.shape}"
                 f" and {self.H.shape}"
             )
+
+    @property
+    def hold_delay_s(self) -> float:
+        """The zero-order hold's delay in the data, s: ``1 / (2 fs)`` for a held command
+        input (``input_kind == "command"`` and ``fs_hz`` known), else 0.
+
+        Examples
+        --------
+        >>> FRF(np.array([1.0]), np.ones((1, 1, 1)), fs_hz=1e3, input_kind="command").hold_delay_s
+        0.0005
+        >>> FRF(np.array([1.0]), np.ones((1, 1, 1)), fs_hz=1e3, input_kind="measured").hold_delay_s
+        0.0
+        """
+        if self.input_kind != "command" or not self.fs_hz or not np.isfinite(self.fs_hz):
+            return 0.0
+        return 0.5 / float(self.fs_hz)
 
     @property
     def omega(self) -> np.ndarray:
@@ -107,4 +132,6 @@ class FRF:
             PS=pick(self.PS),
             coherence=pick(self.coherence),
             H_std=pick(self.H_std),
+            fs_hz=self.fs_hz,
+            input_kind=self.input_kind,
         )

@@ -75,12 +75,22 @@ def test_second_fit_needs_force_and_raw_data_stay(tmp_path: Path) -> None:
     assert (digest(path, "frf"), digest(path, "experiment")) == before
 
 
-def test_zoh_delay_from_the_recorded_sample_rate(tmp_path: Path) -> None:
+def test_zoh_delay_only_for_a_held_command_input(tmp_path: Path) -> None:
     path = make_frf_file(tmp_path / "c.h5", with_experiment=True)
+    with h5py.File(path, "r+") as h:
+        h["experiment"].attrs["input_kind"] = "command"
     fits = fit_file(path)
     assert fits.results[0].known_delay_s == pytest.approx(1 / 8000)
+    assert fits.settings["input_kind"] == "command"
     assert fit_file(path, zoh=False).results[0].known_delay_s == 0.0
     assert fit_file(make_frf_file(tmp_path / "d.h5")).results[0].known_delay_s == 0.0
+    # A record with fs but no input_kind and no /robot: an imported (version-1) record,
+    # its input a measured signal: no hold delay.
+    imported = make_frf_file(tmp_path / "e.h5", with_experiment=True)
+    assert fit_file(imported).results[0].known_delay_s == 0.0
+    with h5py.File(imported, "r+") as h:
+        h["experiment"].attrs["input_kind"] = "measured"
+    assert fit_file(imported).results[0].known_delay_s == 0.0
 
 
 def test_read_fits_without_fit(tmp_path: Path) -> None:

@@ -78,12 +78,12 @@ def _write(path: Path, force: bool = False, record=None, frf=None, **kw) -> Path
     return write_measurement(path, record or _record(), frf or _frf(), force=force, **args)
 
 
-def test_layout_matches_format_version_1(tmp_path):
+def test_layout_matches_format_version_2(tmp_path):
     path = _write(tmp_path / "m.h5")
     rec, frf = _record(), _frf()
     with h5py.File(path, "r") as f:
         assert f.attrs["format"] == "frfid"
-        assert f.attrs["format_version"] == 1
+        assert f.attrs["format_version"] == 2
         assert f.attrs["robot"] == "slave"
         assert "T" in f.attrs["created"]  # ISO 8601
         assert "frfid_version" in f.attrs

@@ -68,6 +68,7 @@ def test_tune_writes_all_joints_with_the_requested_crossover(slave_file):
             params = json.loads(g.attrs["params"])
             assert set(params) == {"k", "wz", "wp", "wi", "wlp"}
             for key in ("bandwidth", "phase_margin", "gain_margins", "modulus_margin",
+                        "peak_sensitivity_db",
                         "designed_on"):
                 assert key in g.attrs
             # |L(j wc)| = 1 with the stored continuous controller and the true plant.

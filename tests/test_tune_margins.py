@@ -63,7 +63,7 @@ def test_model_margins_agree_with_python_control(name):
     assert np.allclose(m.phase_margins_deg, ref["pm"], atol=1e-4)
     assert np.allclose(m.phase_crossovers_hz, ref["fpc"], rtol=1e-6)
     assert np.allclose(m.gain_margins_db, ref["gm_db"], atol=1e-4)
-    assert m.modulus_margin_db == pytest.approx(ref["peak_s_db"], abs=1e-3)
+    assert m.peak_sensitivity_db == pytest.approx(ref["peak_s_db"], abs=1e-3)
     assert m.stable
 
 
@@ -79,7 +79,7 @@ def test_frf_margins_on_a_dense_grid_agree_with_python_control_on_the_model(name
     assert np.allclose(m.phase_margins_deg, ref["pm"], atol=0.01)
     assert np.allclose(m.phase_crossovers_hz, ref["fpc"], rtol=1e-4)
     assert np.allclose(m.gain_margins_db, ref["gm_db"], atol=0.01)
-    assert m.modulus_margin_db == pytest.approx(ref["peak_s_db"], abs=0.01)
+    assert m.peak_sensitivity_db == pytest.approx(ref["peak_s_db"], abs=0.01)
     assert m.stable is True and m.stability_method == "nyquist"
 
 

@@ -372,11 +372,13 @@ def fit_file(
         Also fit the off-diagonal elements; one that cannot be fitted (e.g. too few
         coherent lines) is reported in ``skipped`` instead of failing the whole run.
     zoh : bool
-        When the file records a sample rate (``/experiment`` attr ``fs``), treat the
-        zero-order hold's half-sample delay ``1 / (2 fs)`` as a known delay
-        (``known_delay_s`` of :func:`fit_frf`): the FRF of a sampled rig is the continuous
-        plant times ``exp(-s / (2 fs))``, and the joint model's tau is sensitive to that
-        phase above its corner. Files with only ``/frf`` are fitted as they are.
+        When the record's input is a held command (``/experiment`` attrs ``input_kind =
+        "command"`` and ``fs``; the built-in rig's records), treat the zero-order hold's
+        half-sample delay ``1 / (2 fs)`` as a known delay (``known_delay_s`` of
+        :func:`fit_frf`): such an FRF is the continuous plant times ``exp(-s / (2 fs))``.
+        A measured input (the default of ``frfid measure --from``) has no hold delay, and
+        files with only ``/frf`` are fitted as they are (:mod:`frfid.inputkind`).
+        ``False`` never removes a delay.
     progress : callable, optional
         ``progress(fraction_done)``.
     frf : FRF, optional
@@ -403,8 +405,7 @@ def fit_file(
     """
     path = Path(path)
     frf = read_frf(path) if frf is None else frf
-    fs = sample_rate(path) if zoh else None
-    known_delay = 0.0 if fs is None else 0.5 / fs
+    known_delay = frf.hold_delay_s if zoh else 0.0
     n_out, n_in = frf.shape
     pairs = [(i, i) for i in range(min(n_out, n_in))]
     if all_elements:
@@ -429,5 +430,6 @@ def fit_file(
             skipped[name] = str(exc)
         if progress is not None:
             progress((count + 1) / len(pairs))
-    settings = fit_settings(all_elements=all_elements, zoh_delay_s=known_delay, **options)
+    settings = fit_settings(all_elements=all_elements, zoh_delay_s=known_delay,
+                            input_kind=frf.input_kind, **options)
     return FileFit(path, results, skipped, settings)

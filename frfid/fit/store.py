@@ -1,4 +1,4 @@
-"""The ``/fit`` group of an frfid file (format version 1, docs/FORMAT.md section /fit).
+"""The ``/fit`` group of an frfid file (format version 2, docs/FORMAT.md section /fit).
 
 Layout:
 

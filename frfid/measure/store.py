@@ -1,6 +1,6 @@
 """The measurement file: write and read ``/robot``, ``/experiment``, ``/controller``, ``/frf``.
 
-The layout is frfid HDF5 format version 1, documented in ``docs/FORMAT.md``:
+The layout is frfid HDF5 format version 2, documented in ``docs/FORMAT.md``:
 
 - root attrs ``format``, ``format_version``, ``robot``, ``created``, ``frfid_version``;
 - ``/robot``: the robot description text (TOML) the rig ran (absent for imported records);
@@ -34,6 +34,7 @@ from frfid.fileformat import (
     write_root_attrs,
 )
 from frfid.frf import FRF
+from frfid.inputkind import read_input_kind
 
 __all__ = [
     "ControllerRecord",
@@ -159,7 +160,7 @@ def write_measurement(
     experiment_attrs: dict[str, Any] | None = None,
     force: bool = False,
 ) -> Path:
-    """Write a measurement file (format version 1) atomically.
+    """Write a measurement file (format version 2) atomically.
 
     Parameters
     ----------
@@ -528,6 +529,9 @@ def _describe_experiment(g: h5py.Group) -> dict[str, Any]:
     for key in g.attrs:
         if key not in ("fs", "duration", "excitation"):
             info[key] = _decoded(g.attrs[key])
+    if "input_kind" not in info:  # a version-1 file: say what the fit assumes
+        kind, how = read_input_kind(g.file)
+        info["input_kind"] = f"{kind} ({how})"
     if joints:
         j = g[f"joint{joints[0]}"]
         if "t" in j:

@@ -20,6 +20,7 @@ import numpy as np
 
 from frfid.errors import FrfidError
 from frfid.frf import FRF
+from frfid.inputkind import COMMAND, MEASURED, check_input_kind
 from frfid.measure import measure_robot
 from frfid.measure.estimate import MultisineInfo, SpectralSettings, estimate_frf
 from frfid.measure.excitation import ExcitationSpec, multisine_lines, period_samples
@@ -216,6 +217,7 @@ def measure_robot_to_file(
         robot, spec, fs_hz=fs_hz, duration_s=duration_s, seed=seed, settings=spectral,
         progress=progress,
     )
+    frf.fs_hz, frf.input_kind = float(fs_hz), COMMAND
     settings = _settings(method, spectral, exp.n_samples, fs_hz, exp.multisine_info())
     settings["routes"] = ROUTE_NOTES
     names = [j.name for j in robot.joints]
@@ -239,6 +241,7 @@ def measure_robot_to_file(
             "source": "simulated rig (frfid.measure.rig)",
             "imperfections": bool(exp.imperfections),
             **_request_attrs(robot, spec, fs_hz, duration_s, seed, spectral),
+            "input_kind": COMMAND,  # u is the held controller output (+ d): docs/IMPORT.md
         },
         force=force,
     )
@@ -286,6 +289,7 @@ def measure_record_to_file(
     multisine_period_s: float | None = None,
     transient_periods: int = 1,
     force: bool = False,
+    input_kind: str = MEASURED,
 ) -> MeasureResult:
     """Import a recorded SISO experiment, estimate H = PS/S, summarise and write the file.
 
@@ -308,6 +312,10 @@ def measure_record_to_file(
         Multisine: leading periods dropped.
     force : bool
         Replace an existing ``out``.
+    input_kind : {"measured", "command"}
+        What ``input`` is (stored as ``/experiment`` attr ``input_kind``): a sampled
+        measurement (default; no hold delay) or the held output of a sampled controller
+        (the fit then removes the hold delay 1/(2 fs)); see :mod:`frfid.inputkind`.
 
     Returns
     -------
@@ -320,6 +328,7 @@ def measure_record_to_file(
     ...     multisine_period_s=8192 / 400)  # doctest: +SKIP
     """
     source = Path(source)
+    check_input_kind(input_kind)
     out = _check_target(out, force, source)
     rec = import_record(source, excitation, input, output, fs_hz)
     n = rec.n_samples
@@ -339,6 +348,7 @@ def measure_record_to_file(
     frf = estimate_frf(
         rec.d, rec.u, rec.y, rec.fs_hz, settings=spectral, multisine=info, label=str(source)
     )
+    frf.fs_hz, frf.input_kind = float(rec.fs_hz), input_kind
     method = "multisine" if info is not None else "welch"
     settings = _settings(method, spectral, n, rec.fs_hz, info)
     settings["routes"] = {"H": ROUTE_NOTES["H"]}
@@ -367,7 +377,7 @@ def measure_record_to_file(
             "S": f"{input} / {excitation}",
             "PS": f"{output} / {excitation}",
         },
-        experiment_attrs={"source": str(source)},
+        experiment_attrs={"source": str(source), "input_kind": input_kind},
         force=force,
     )
     return MeasureResult(

@@ -392,7 +392,7 @@ def stage_summaries(master_path: str | Path, slave_path: str | Path) -> dict[str
         ``{"fit": {"master": [...], "slave": [...]}, "tune": {"joint1": {...}, ...}}``;
         fit rows: ``joint``, ``K``, ``tau``, ``are``, ``mre``, ``band_hz``; tune rows:
         ``crossover_hz`` (the design bandwidth), ``phase_margin_deg``, ``gain_margins``,
-        ``modulus_margin_db``, ``params``, ``designed_on``.
+        ``peak_sensitivity_db``, ``params``, ``designed_on``.
 
     Examples
     --------
@@ -420,7 +420,7 @@ def stage_summaries(master_path: str | Path, slave_path: str | Path) -> dict[str
                     "crossover_hz": _plain(g.get("crossover_hz") or g.get("bandwidth")),
                     "phase_margin_deg": _plain(g.get("phase_margin")),
                     "gain_margins": g.get("gain_margins"),
-                    "modulus_margin_db": _plain(g.get("modulus_margin")),
+                    "peak_sensitivity_db": _plain(g.get("peak_sensitivity_db")),
                     "params": g.get("params"),
                     "designed_on": g.get("designed_on"),
                 }

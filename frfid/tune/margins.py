@@ -17,7 +17,9 @@ Definitions (unity negative feedback, S = 1/(1+L), T = L/(1+L)):
   The **upper** gain margin is the smallest positive one (how much the gain may rise),
   the **lower** gain margin the largest negative one (how much it may fall: a
   conditionally stable loop has one); ``None`` when there is no such crossing;
-- modulus margin: the peak of |S| in dB (the distance of L to -1 is 1/peak);
+- peak sensitivity Ms: the peak of |S| (``peak_sensitivity_db``, dB); the modulus
+  margin is its inverse 1/Ms, the smallest distance of L(j w) to -1 (``modulus_margin``,
+  python-control's ``sm``; format version 1 called the peak in dB "modulus margin");
 - closed-loop bandwidth: the lowest frequency where |T| falls 3 dB below |T(0)|.
 
 python-control's :func:`control.stability_margins` gives the same crossings for a
@@ -68,8 +70,9 @@ class LoopMargins:
         Smallest positive gain margin; None if the gain may rise without bound.
     gain_margin_lower_db : float or None
         Largest negative gain margin (conditionally stable loops); None if none.
-    modulus_margin_db : float
-        Peak of |S| in dB, at ``peak_sensitivity_hz``.
+    peak_sensitivity_db : float
+        Peak of |S| in dB (Ms), at ``peak_sensitivity_hz``. The modulus margin is
+        :attr:`modulus_margin` = 1/Ms.
     peak_complementary_db : float
         Peak of |T| in dB.
     closed_loop_bandwidth_hz : float or None
@@ -92,7 +95,7 @@ class LoopMargins:
     gain_margins_db: list[float]
     gain_margin_upper_db: float | None
     gain_margin_lower_db: float | None
-    modulus_margin_db: float
+    peak_sensitivity_db: float
     peak_sensitivity_hz: float
     peak_complementary_db: float
     closed_loop_bandwidth_hz: float | None
@@ -101,10 +104,17 @@ class LoopMargins:
     stability_method: str
     freq_range_hz: tuple[float, float] = field(default=(0.0, 0.0))
 
+    @property
+    def modulus_margin(self) -> float:
+        """The modulus margin 1/Ms (linear, dimensionless): the smallest distance of
+        L(j w) to -1 over the examined range (python-control's ``sm``)."""
+        return float(10 ** (-self.peak_sensitivity_db / 20))
+
     def as_dict(self) -> dict:
-        """A JSON-ready dict (floats, lists, None)."""
+        """A JSON-ready dict (floats, lists, None), ``modulus_margin`` included."""
         out = asdict(self)
         out["freq_range_hz"] = list(self.freq_range_hz)
+        out["modulus_margin"] = self.modulus_margin
         return out
 
     def crossover_near(self, f_hz: float) -> float | None:
@@ -432,7 +442,7 @@ def margins_from_frf(
         gain_margins_db=gms,
         gain_margin_upper_db=up,
         gain_margin_lower_db=lo,
-        modulus_margin_db=float(peak_s),
+        peak_sensitivity_db=float(peak_s),
         peak_sensitivity_hz=float(np.exp(xs)),
         peak_complementary_db=float(peak_t),
         closed_loop_bandwidth_hz=bw,
@@ -567,7 +577,7 @@ def margins_from_model(
         gain_margins_db=gms,
         gain_margin_upper_db=up,
         gain_margin_lower_db=lo,
-        modulus_margin_db=peak_s,
+        peak_sensitivity_db=peak_s,
         peak_sensitivity_hz=float(np.exp(xs) / (2 * np.pi)),
         peak_complementary_db=peak_t,
         closed_loop_bandwidth_hz=bw,

@@ -45,7 +45,7 @@ def plot_tune(result: TuneResult, path: str | Path) -> Path:
     """Write one PNG per joint: the loop on the model and on the FRF.
 
     Panels: open-loop Bode magnitude (dB) and phase (deg) of L = H C with the crossovers,
-    phase margins and gain margins marked; |S| and |T| (dB) with the modulus margin;
+    phase margins and gain margins marked; |S| and |T| (dB) with the peak sensitivity;
     Nyquist of L with the -1 point and the circle of radius 1/peak|S| around it (L must
     stay outside); the closed-loop step response (model only: T = L/(1+L) with the
     continuous C, and the sampled loop with the zero-order hold and C(z)).
@@ -103,11 +103,11 @@ def plot_tune(result: TuneResult, path: str | Path) -> Path:
                       label=f"|T| {label}", **kw)
         if m is not None:
             _mark_margins(ax_m, ax_p, m, color, "right" if label == "model" else "left")
-            ax_s.plot(m.peak_sensitivity_hz, m.modulus_margin_db, "v", color=color, ms=6)
-            ax_s.text(m.peak_sensitivity_hz, m.modulus_margin_db,
-                      f"  peak|S| {label} {m.modulus_margin_db:.2f} dB", color=color,
+            ax_s.plot(m.peak_sensitivity_hz, m.peak_sensitivity_db, "v", color=color, ms=6)
+            ax_s.text(m.peak_sensitivity_hz, m.peak_sensitivity_db,
+                      f"  peak|S| {label} {m.peak_sensitivity_db:.2f} dB", color=color,
                       fontsize=7, va="bottom" if label == "model" else "top")
-            ax_n.add_patch(plt.Circle((-1, 0), 10 ** (-m.modulus_margin_db / 20), fill=False,
+            ax_n.add_patch(plt.Circle((-1, 0), 10 ** (-m.peak_sensitivity_db / 20), fill=False,
                                       ls="--", color=color, lw=1))
         ax_n.plot(L.real, L.imag, style, color=color, label=f"L on {label}", **kw)
         ax_n.plot(L.real, -L.imag, style, color=color, alpha=0.3, **kw)

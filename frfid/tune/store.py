@@ -1,4 +1,4 @@
-"""The ``/tune`` group of an frfid file (format version 1, docs/FORMAT.md section /tune).
+"""The ``/tune`` group of an frfid file (format version 2, docs/FORMAT.md section /tune).
 
 Reading: per joint k (1-based), the fitted model ``/fit/joint<k>/{num, den}`` (with its
 ``band`` and any ``delay_s``) and the diagonal FRF element ``/frf/H[k-1, k-1]`` on the
@@ -9,17 +9,23 @@ Writing: ``/tune/joint<k>`` with datasets ``num``, ``den`` (continuous, descendi
 powers of s, s in rad/s), ``num_d``, ``den_d`` (Tustin, descending powers of z) and
 attrs ``dt`` (s), ``params`` (JSON: k in N m/rad; wz, wp, wi, wlp in rad/s),
 ``bandwidth`` (requested crossover, Hz), ``crossover_hz``, ``phase_margin`` (deg),
-``phase_margin_target`` (deg), ``gain_margins`` (JSON), ``modulus_margin`` (peak |S|,
-dB), ``closed_loop_bandwidth_hz``, ``designed_on``, ``feasible``, ``settings`` (JSON),
-``margins`` (JSON: on the model and on the FRF), ``warnings`` (JSON), ``created``,
-``frfid_version``, ``chain`` (JSON of :meth:`frfid.tune.chain.Chain.to_dict`: the
-controller as an ordered chain of elements, frequencies in Hz; ``num``/``den`` are its
-expansion) and ``origin`` (``"designed"`` by ``frfid tune``, ``"shaped"`` by hand). Files
-written before the chain existed lack both: :func:`read_tunes` then rebuilds the chain
-from ``params`` (those files were all written by ``frfid tune``, so ``origin`` reads as
-``"designed"``). The file is changed only through :func:`frfid.fileformat.update_file`
-(atomic; /experiment, /frf and /fit are copied unchanged). An existing
-``/tune/joint<k>`` is replaced only with ``force``; other joints' groups are kept.
+``phase_margin_target`` (deg), ``gain_margins`` (JSON), ``peak_sensitivity_db`` (peak
+|S| = Ms, dB), ``modulus_margin`` (1/Ms, linear), ``closed_loop_bandwidth_hz``,
+``designed_on``, ``feasible``, ``settings`` (JSON), ``margins`` (JSON: on the model
+and on the FRF), ``warnings`` (JSON), ``created``, ``frfid_version``, ``chain`` (JSON
+of :meth:`frfid.tune.chain.Chain.to_dict`: the controller as an ordered chain of
+elements, frequencies in Hz; ``num``/``den`` are its expansion) and ``origin``
+(``"designed"`` by ``frfid tune``, ``"shaped"`` by hand). Files written before the chain
+existed lack both: :func:`read_tunes` then rebuilds the chain from ``params`` (those
+files were all written by ``frfid tune``, so ``origin`` reads as ``"designed"``). The
+file is changed only through :func:`frfid.fileformat.update_file` (atomic; /experiment,
+/frf and /fit are copied unchanged). An existing ``/tune/joint<k>`` is replaced only
+with ``force``; other joints' groups are kept.
+
+Format version 1 stored the peak of |S| in dB under ``modulus_margin`` (and
+``modulus_margin_db`` in the ``margins`` JSON); :func:`read_tunes` recognises such a
+group (it has no ``peak_sensitivity_db``) and returns it with the version-2 names and
+meanings, so callers never see the old convention.
 """
 
 from __future__ import annotations
@@ -34,7 +40,13 @@ import h5py
 import numpy as np
 
 from frfid.errors import FrfidError
-from frfid.fileformat import open_for_reading, read_json_attr, update_file, write_json_attr
+from frfid.fileformat import (
+    mark_format_version,
+    open_for_reading,
+    read_json_attr,
+    update_file,
+    write_json_attr,
+)
 from frfid.tune.chain import Chain, chain_from_params
 from frfid.tune.evaluate import JointPlant, TuneResult
 from frfid.tune.structure import ControllerParams
@@ -197,7 +209,8 @@ def _write_one(g: h5py.Group, r: TuneResult, created: str, version: str) -> None
         "phase_crossovers_hz": m.phase_crossovers_hz,
         "gain_margins_db": m.gain_margins_db,
     })
-    g.attrs["modulus_margin"] = float(m.modulus_margin_db)
+    g.attrs["peak_sensitivity_db"] = float(m.peak_sensitivity_db)
+    g.attrs["modulus_margin"] = float(m.modulus_margin)
     g.attrs["closed_loop_bandwidth_hz"] = _none_to_nan(m.closed_loop_bandwidth_hz)
     g.attrs["designed_on"] = r.design.designed_on
     g.attrs["feasible"] = bool(r.design.feasible)
@@ -250,6 +263,7 @@ def write_tunes(path: str | Path, results: Sequence[TuneResult], force: bool = F
     created = datetime.now(UTC).isoformat(timespec="seconds")
 
     def change(f: h5py.File) -> None:
+        mark_format_version(f)
         g = f.require_group(TUNE_GROUP)
         g.attrs["created"] = created
         g.attrs["frfid_version"] = __version__
@@ -298,6 +312,7 @@ def read_tunes(path: str | Path) -> dict[str, dict[str, Any]]:
                     entry[key] = raw.decode() if isinstance(raw, bytes) else raw
             entry["chain"] = _read_chain(g, entry, f"{path}: /tune/{name}")
             entry["origin"] = str(entry.get("origin", "designed"))
+            _upgrade_v1(entry)
             entry["controller"] = control.tf(entry["num"], entry["den"])
             entry["controller_d"] = control.tf(entry["num_d"], entry["den_d"], float(entry["dt"]))
             out[name] = entry
@@ -318,3 +333,29 @@ def _read_chain(g: h5py.Group, entry: dict[str, Any], where: str) -> Chain | Non
         except (KeyError, TypeError, ValueError, FrfidError):
             return None
     return None
+
+
+def _peak_db_to_modulus_margin(peak_db: Any) -> float | None:
+    if peak_db is None:
+        return None
+    v = float(peak_db)
+    return float(10 ** (-v / 20)) if np.isfinite(v) else float("nan")
+
+
+def _upgrade_v1(entry: dict[str, Any]) -> None:
+    """Give a format-version-1 tune group the version-2 names, in place.
+
+    Version 1 had ``modulus_margin`` = peak of |S| in dB (and ``modulus_margin_db`` in
+    each ``margins`` entry); version 2 has ``peak_sensitivity_db`` for that peak and
+    ``modulus_margin`` = 1/Ms (linear).
+    """
+    if "peak_sensitivity_db" in entry:
+        return
+    if "modulus_margin" in entry:
+        entry["peak_sensitivity_db"] = float(entry["modulus_margin"])
+        entry["modulus_margin"] = _peak_db_to_modulus_margin(entry["peak_sensitivity_db"])
+    for m in (entry.get("margins") or {}).values():
+        if isinstance(m, dict) and "modulus_margin_db" in m:
+            m["peak_sensitivity_db"] = m.pop("modulus_margin_db")
+            m["modulus_margin"] = _peak_db_to_modulus_margin(m["peak_sensitivity_db"])
+    entry["format_version_read"] = 1

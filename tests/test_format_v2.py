@@ -1,0 +1,92 @@
+"""Issue 8 item 7: format version 2 (peak sensitivity vs modulus margin), v1 still read.
+
+tests/data/format_v1_slave.h5 was written by frfid before version 2 (see
+tests/data/README.md): its /tune groups hold ``modulus_margin`` = peak |S| in dB.
+"""
+
+from __future__ import annotations
+
+import shutil
+from pathlib import Path
+
+import control
+import h5py
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from frfid.fileformat import FORMAT_VERSION, read_frf
+from frfid.fit.api import fit_file
+from frfid.fit.store import read_fits
+from frfid.tune import design_controller, margins_from_model
+from frfid.tune.store import read_tunes
+from frfid_cli.app import app
+
+V1 = Path(__file__).parent / "data" / "format_v1_slave.h5"
+
+
+def test_the_v1_file_is_version_1() -> None:
+    with h5py.File(V1) as f:
+        assert f.attrs["format_version"] == 1
+        assert "peak_sensitivity_db" not in f["tune/joint1"].attrs
+        assert "input_kind" not in f["experiment"].attrs
+
+
+def test_v1_tune_groups_read_with_version_2_names() -> None:
+    with h5py.File(V1) as f:
+        raw = {k: float(f[f"tune/{k}"].attrs["modulus_margin"]) for k in f["tune"]}
+    tunes = read_tunes(V1)
+    assert sorted(tunes) == ["joint1", "joint2", "joint3"]
+    for name, t in tunes.items():
+        assert t["peak_sensitivity_db"] == raw[name]  # v1's "modulus_margin" was the peak
+        assert raw[name] > 0  # a peak of |S| in dB, above 0 dB
+        assert t["modulus_margin"] == pytest.approx(10 ** (-raw[name] / 20))
+        assert 0 < t["modulus_margin"] < 1
+        for m in t["margins"].values():
+            assert "modulus_margin_db" not in m
+            assert m["modulus_margin"] == pytest.approx(10 ** (-m["peak_sensitivity_db"] / 20))
+        assert isinstance(t["controller"], control.TransferFunction)
+
+
+def test_v1_measurement_and_fit_still_read_and_refit() -> None:
+    frf = read_frf(V1)
+    assert frf.shape == (3, 3) and frf.fs_hz == 400.0
+    assert frf.input_kind == "command"  # a rig file: assumed held command
+    assert set(read_fits(V1)) == {"joint1", "joint2", "joint3"}
+    fits = fit_file(V1, fmax=60.0)
+    assert fits.results[0].known_delay_s == pytest.approx(1 / 800)
+    stored = read_fits(V1)["joint1"]["params"]["K"]["value"]
+    assert fits.results[0].value("K") == pytest.approx(stored, rel=0.05)
+
+
+def test_show_reads_v1_and_says_what_it_assumed() -> None:
+    res = CliRunner().invoke(app, ["show", str(V1)])
+    assert res.exit_code == 0, res.output
+    assert "frfid format 1" in res.stdout
+    assert "input_kind=command (assumed" in res.stdout
+
+
+def test_tuning_a_v1_file_writes_version_2(tmp_path: Path) -> None:
+    path = Path(shutil.copy(V1, tmp_path / "v1.h5"))
+    res = CliRunner().invoke(app, ["tune", str(path), "--bandwidth", "25", "--rate", "400",
+                                   "--joint", "2", "--force"])
+    assert res.exit_code == 0, res.output
+    with h5py.File(path) as f:
+        assert f.attrs["format_version"] == FORMAT_VERSION == 2
+        g = f["tune/joint2"].attrs
+        assert g["modulus_margin"] == pytest.approx(10 ** (-g["peak_sensitivity_db"] / 20))
+    tunes = read_tunes(path)  # joint1/3 are still version-1 groups, read with v2 names
+    assert tunes["joint1"]["format_version_read"] == 1
+    assert "format_version_read" not in tunes["joint2"]
+    assert all(0 < t["modulus_margin"] < 1 for t in tunes.values())
+
+
+def test_modulus_margin_is_python_controls_sm() -> None:
+    H = control.tf([2.5], [0.075, 1.0, 0.0])
+    L = H * design_controller(H, 4.0).controller
+    m = margins_from_model(L)
+    gm, pm, sm, *_ = control.stability_margins(L)
+    assert m.modulus_margin == pytest.approx(float(sm), rel=1e-4)
+    assert m.peak_sensitivity_db == pytest.approx(-20 * np.log10(float(sm)), abs=1e-3)
+    assert m.as_dict()["modulus_margin"] == m.modulus_margin
+    assert "modulus_margin_db" not in m.as_dict()
