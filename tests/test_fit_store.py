@@ -68,7 +68,7 @@ def test_second_fit_needs_force_and_raw_data_stay(tmp_path: Path) -> None:
     write_fits(fit_file(path))
     raw = path.read_bytes()
     with pytest.raises(FrfidError, match="/fit: exists .* use --force"):
-        write_fits(fit_file(path, order="2/4"))
+        write_fits(fit_file(path, fmax=50.0))
     assert path.read_bytes() == raw  # unchanged
     assert write_fits(fit_file(path, fmax=10.0), force=True) is True
     assert read_fits(path)["joint1"]["band"] == [0.25, 10.0]
