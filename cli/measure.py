@@ -190,6 +190,14 @@ def measure(
         ),
     ] = None,
     force: Annotated[bool, typer.Option("--force", help="Replace an existing --out file.")] = False,
+    float32: Annotated[
+        bool,
+        typer.Option(
+            "--float32",
+            help="Store the raw signals d, u, y as float32 (half the file; the FRF is"
+            " estimated from float64 either way; docs/FORMAT.md says what it costs).",
+        ),
+    ] = False,
     json_out: Annotated[
         bool, typer.Option("--json", help="Print the summary as JSON instead of a table.")
     ] = False,
@@ -231,6 +239,7 @@ def measure(
                 transient_periods=transient_periods,
                 force=force,
                 input_kind=(input_kind or InputKind.measured).value,
+                float32=float32,
             )
         else:
             if input_kind is not None:
@@ -266,6 +275,7 @@ def measure(
                     spectral=spectral,
                     force=force,
                     progress=update,
+                    float32=float32,
                 )
         plots = workflow.plot(result, plot) if plot is not None else []
     if json_out:

@@ -170,6 +170,53 @@ def simulate_environments(
     return runs, metrics, wall
 
 
+def check_simulate_request(
+    scenario: str | Path,
+    envs: Sequence[str],
+    *,
+    rate_hz: float,
+    seed: int,
+    out: str | Path | None,
+    plot_dir: str | Path | None,
+    plots: bool,
+    master_path: str | Path,
+    slave_path: str | Path,
+) -> tuple[Any, Path, Path]:
+    """Check everything of a simulation request before any long work.
+
+    Returns
+    -------
+    (Scenario, Path, Path)
+        The scenario, the results file and the figures' folder.
+
+    Raises
+    ------
+    FrfidError
+        A value out of its documented range (docs/RELIABILITY.md), a simulation above
+        the step limit, an output that is an input, a folder, a file of another kind, or
+        a folder that cannot be written.
+    """
+    from frfid.fileformat import check_output
+    from frfid.limits import MAX_RATE_HZ, check_finite_range, check_seed, check_sim_steps
+    from frfid.simulate import load_scenario
+
+    check_finite_range(rate_hz, "--rate", 0.0, MAX_RATE_HZ, "Hz", lo_open=True)
+    check_seed(seed)
+    scen = load_scenario(scenario)
+    check_sim_steps(float(scen.duration_s), rate_hz, scen.substeps, len(envs),
+                    where=f"--scenario {scenario}")
+    out_path = Path(out) if out is not None else default_results_path(scen.name)
+    if out_path.suffix != ".h5":
+        raise FrfidError(f"--out {out_path}: expected a .h5 file")
+    check_output(out_path, "results", inputs=(master_path, slave_path))
+    pdir = Path(plot_dir) if plot_dir is not None else out_path.with_name(
+        f"{out_path.stem}_plots"
+    )
+    if plots and pdir.exists() and not pdir.is_dir():
+        raise FrfidError(f"--plot {pdir}: is a file; expected a folder for the PNG files")
+    return scen, out_path, pdir
+
+
 def run_simulate(
     scenario: str | Path = "report",
     environments: str | Sequence[str] = "both",
@@ -240,18 +287,15 @@ def run_simulate(
     >>> sim = run_simulate("report", "impedance", plots=False)  # doctest: +SKIP
     >>> sim["metrics"]["impedance"]["max_position_error_m"]  # doctest: +SKIP
     """
-    from frfid.simulate import load_scenario
 
     say = message or (lambda text: None)
     envs = parse_environments(environments)
     if plant not in ("true", "fitted"):
         raise FrfidError(f"--plant {plant}: expected true or fitted")
-    if not rate_hz > 0:
-        raise FrfidError(f"--rate {rate_hz}: expected a positive rate in Hz")
-    scen = load_scenario(scenario)
-    out_path = Path(out) if out is not None else default_results_path(scen.name)
-    if out_path.suffix != ".h5":
-        raise FrfidError(f"--out {out_path}: expected a .h5 file")
+    scen, out_path, pdir = check_simulate_request(
+        scenario, envs, rate_hz=rate_hz, seed=seed, out=out, plot_dir=plot_dir, plots=plots,
+        master_path=master_path, slave_path=slave_path,
+    )
     inputs = gather_inputs(
         master_path, slave_path, bandwidth_hz=bandwidth_hz, duration_s=duration_s, seed=seed,
         message=say, progress=_stage(progress, 0.0, 0.3),
@@ -284,9 +328,6 @@ def run_simulate(
     if plots:
         from frfid.simulate.plots import plot_results
 
-        pdir = Path(plot_dir) if plot_dir is not None else out_path.with_name(
-            f"{out_path.stem}_plots"
-        )
         say(f"{stage}: drawing the figures -> {pdir}")
         files["plots"] = [str(p) for p in plot_results(runs, pdir, window_s)]
     _stage(progress, 0.0, 1.0)(1.0)
@@ -442,8 +483,17 @@ def run_pipeline(
         raise FrfidError(f"--bandwidth {bandwidth_hz}: expected a positive crossover in Hz")
     if not duration_s > 0:
         raise FrfidError(f"--duration {duration_s}: expected a positive duration in s")
+    from frfid.limits import check_raw_record, check_seed
+
+    check_seed(seed)
+    check_seed(seed + 1, "--seed (+1 for the slave)")
     data = Path(data_dir)
     paths = {"master": data / "master.h5", "slave": data / "slave.h5"}
+    check_raw_record(duration_s * RIG_FS_HZ, 9, 3, folder=data, option="--duration")
+    check_simulate_request(
+        scenario, ENVIRONMENTS, rate_hz=rate_hz, seed=seed, out=out, plot_dir=plot_dir,
+        plots=plots, master_path=paths["master"], slave_path=paths["slave"],
+    )
     # Decide for both robots before measuring either: a request that an existing file
     # does not answer stops the run here, with nothing measured or replaced.
     plan = {name: plan_measurement(name, path, duration_s=duration_s, seed=seed + i,

@@ -28,6 +28,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from frfid.errors import FrfidError
+from frfid.limits import check_label
 
 if TYPE_CHECKING:  # python-control takes ~0.7 s to import: only the *_tf methods need it
     import control
@@ -290,8 +291,8 @@ def parse_robot(text: str, source: str = "<string>") -> Robot:
     coupling = rig.matrix("coupling", n)
     if not np.allclose(np.diag(coupling), 1.0):
         raise FrfidError(f"{source}: rig.coupling: expected ones on the diagonal")
-    return Robot(
-        name=r.str("name"),
+    robot = Robot(
+        name=check_label(r.str("name"), f"{source}: name"),
         description=r.str("description", default=""),
         kinematics=kin,
         joints=joints,
@@ -300,6 +301,8 @@ def parse_robot(text: str, source: str = "<string>") -> Robot:
         source_text=text,
         source=source,
     )
+    r.check_unknown()
+    return robot
 
 
 def _parse_kinematics(r: _Reader) -> Kinematics:
@@ -347,18 +350,35 @@ def _parse_joint(r: _Reader) -> JointDynamics:
 
 
 _MISSING: Any = object()
+#: Largest magnitude of any number in a robot file (SI units; 1e300 is not a robot).
+MAX_ABS_VALUE = 1e12
 
 
 class _Reader:
     """Typed access to a TOML table that names ``file: table.key`` in every error."""
 
-    def __init__(self, doc: dict, source: str, prefix: str = "") -> None:
+    def __init__(self, doc: dict, source: str, prefix: str = "",
+                 seen: dict | None = None) -> None:
         self.doc, self.source, self.prefix = doc, source, prefix
+        # keys read so far, per table (shared with sub-tables): see check_unknown()
+        self.seen = {} if seen is None else seen
+        self.seen.setdefault(id(doc), (prefix, doc, set()))
+
+    def check_unknown(self) -> None:
+        """Reject a key no parser asked for (``[joints.flexx]``, ``elbo`` are not ignored)."""
+        for prefix, doc, used in self.seen.values():
+            extra = sorted(set(doc) - used)
+            if extra:
+                raise FrfidError(
+                    f"{self.source}: {prefix}{extra[0]}: unknown key (expected one of "
+                    f"{', '.join(sorted(used))})"
+                )
 
     def where(self, key: str) -> str:
         return f"{self.source}: {self.prefix}{key}"
 
     def _get(self, key: str, default: Any) -> Any:
+        self.seen[id(self.doc)][2].add(key)
         if key in self.doc:
             return self.doc[key]
         if default is _MISSING:
@@ -369,7 +389,7 @@ class _Reader:
         val = self._get(key, _MISSING)
         if not isinstance(val, dict):
             raise FrfidError(f"{self.where(key)}: expected a table")
-        return _Reader(val, self.source, f"{self.prefix}{key}.")
+        return _Reader(val, self.source, f"{self.prefix}{key}.", self.seen)
 
     def list_of_tables(self, key: str) -> list[dict]:
         val = self._get(key, _MISSING)
@@ -378,7 +398,7 @@ class _Reader:
         return val
 
     def sub_item(self, key: str, i: int, table: dict) -> _Reader:
-        return _Reader(table, self.source, f"{self.prefix}{key}[{i}].")
+        return _Reader(table, self.source, f"{self.prefix}{key}[{i}].", self.seen)
 
     def str(self, key: str, default: Any = _MISSING) -> str:
         val = self._get(key, default)
@@ -388,7 +408,9 @@ class _Reader:
 
     def int(self, key: str, default: Any = _MISSING, lo: int | None = None) -> int:
         val = self._get(key, default)
-        if isinstance(val, bool) or not isinstance(val, int) or (lo is not None and val < lo):
+        if isinstance(val, bool) or not isinstance(val, int) or (lo is not None and val < lo) or (
+            abs(val) > 2**53
+        ):
             bound = f" >= {lo}" if lo is not None else ""
             raise FrfidError(f"{self.where(key)}: expected an integer{bound}, got {val!r}")
         return val
@@ -398,13 +420,15 @@ class _Reader:
     ) -> float:
         val = self._get(key, default)
         ok = isinstance(val, int | float) and not isinstance(val, bool) and np.isfinite(val)
+        ok = ok and abs(val) <= MAX_ABS_VALUE
         if ok and positive:
             ok = val > 0
         if ok and nonneg:
             ok = val >= 0
         if not ok:
             kind = "a positive" if positive else "a non-negative" if nonneg else "a finite"
-            raise FrfidError(f"{self.where(key)}: expected {kind} number, got {val!r}")
+            raise FrfidError(f"{self.where(key)}: expected {kind} number of magnitude <="
+                             f" {MAX_ABS_VALUE:g}, got {val!r}")
         return float(val)
 
     def floats(
@@ -412,7 +436,8 @@ class _Reader:
     ) -> list[float]:
         val = self._get(key, default)
         ok = isinstance(val, list | tuple) and len(val) > 0 and all(
-            isinstance(v, int | float) and not isinstance(v, bool) and np.isfinite(v) for v in val
+            isinstance(v, int | float) and not isinstance(v, bool) and np.isfinite(v)
+            and abs(v) <= MAX_ABS_VALUE for v in val
         )
         if ok and length is not None:
             ok = len(val) == length
@@ -432,6 +457,8 @@ class _Reader:
             arr = np.asarray(val, dtype=float)
         except (TypeError, ValueError):
             arr = np.empty(0)
-        if arr.shape != (n, n) or not np.all(np.isfinite(arr)):
+        if arr.shape != (n, n) or not np.all(np.isfinite(arr)) or np.any(
+            np.abs(arr) > MAX_ABS_VALUE
+        ):
             raise FrfidError(f"{self.where(key)}: expected a {n}x{n} matrix of numbers")
         return arr

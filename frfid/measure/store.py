@@ -159,6 +159,7 @@ def write_measurement(
     frf_units: dict[str, str] | None = None,
     experiment_attrs: dict[str, Any] | None = None,
     force: bool = False,
+    float32: bool = False,
 ) -> Path:
     """Write a measurement file (format version 2) atomically.
 
@@ -190,6 +191,9 @@ def write_measurement(
         Further attrs of ``/experiment`` (e.g. ``seed``); non-scalars are stored as JSON.
     force : bool
         Replace an existing file.
+    float32 : bool
+        Store the raw signals d, u, y as float32 (half the file; ``/experiment`` attr
+        ``raw_dtype``; the FRF is estimated from the float64 signals either way).
 
     Returns
     -------
@@ -223,7 +227,8 @@ def write_measurement(
         write_root_attrs(f, robot_name)
         if robot_text is not None:
             f.create_dataset("robot", data=robot_text, dtype=h5py.string_dtype())
-        _write_experiment(f, float(record.fs_hz), t, d, u, y, excited, excitation_json, units)
+        _write_experiment(f, float(record.fs_hz), t, d, u, y, excited, excitation_json, units,
+                          np.float32 if float32 else np.float64)
         for key, value in (experiment_attrs or {}).items():
             if isinstance(value, str | int | float | bool | np.generic):
                 f["experiment"].attrs[key] = value
@@ -287,9 +292,11 @@ def _write_experiment(
     excited: tuple[int, ...],
     excitation_json: str,
     units: dict[str, str],
+    raw_dtype: type = np.float64,
 ) -> None:
     g = f.create_group("experiment")
     g.attrs["fs"] = fs_hz
+    g.attrs["raw_dtype"] = np.dtype(raw_dtype).name
     g.attrs["duration"] = t.size / fs_hz
     g.attrs["excitation"] = excitation_json
     for e, k in enumerate(excited):
@@ -297,9 +304,9 @@ def _write_experiment(
         # t is the same in every experiment and compresses to almost nothing; the noisy
         # signals do not (gzip saves ~20 % at 5x the write time), so they stay plain.
         _dataset(j, "t", t, units["t"], compression="gzip", shuffle=True)
-        _dataset(j, "d", d[e], units["d"])
-        _dataset(j, "u", u[e], units["u"])
-        _dataset(j, "y", y[e], units["y"])
+        _dataset(j, "d", d[e].astype(raw_dtype, copy=False), units["d"])
+        _dataset(j, "u", u[e].astype(raw_dtype, copy=False), units["u"])
+        _dataset(j, "y", y[e].astype(raw_dtype, copy=False), units["y"])
 
 
 def _dataset(g: h5py.Group, name: str, data: np.ndarray, unit: str, **kw: Any) -> h5py.Dataset:

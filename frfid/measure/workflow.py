@@ -19,8 +19,18 @@ from typing import Any
 import numpy as np
 
 from frfid.errors import FrfidError
+from frfid.fileformat import check_output
 from frfid.frf import FRF
 from frfid.inputkind import COMMAND, MEASURED, check_input_kind
+from frfid.limits import (
+    MAX_ABS_SIGNAL,
+    MAX_FS_HZ,
+    MIN_FS_HZ,
+    MIN_WELCH_SEGMENTS,
+    check_finite_range,
+    check_raw_record,
+    check_seed,
+)
 from frfid.measure import measure_robot
 from frfid.measure.estimate import MultisineInfo, SpectralSettings, estimate_frf
 from frfid.measure.excitation import ExcitationSpec, multisine_lines, period_samples
@@ -166,6 +176,7 @@ def measure_robot_to_file(
     spectral: SpectralSettings = DEFAULT_SPECTRAL,
     force: bool = False,
     progress: Callable[[float], None] | None = None,
+    float32: bool = False,
 ) -> MeasureResult:
     """Run the simulated rig, estimate both routes, summarise and write the file.
 
@@ -188,6 +199,10 @@ def measure_robot_to_file(
     progress : callable, optional
         ``progress(fraction)``, fraction in (0, 1].
 
+    float32 : bool
+        Store the raw signals as float32 (half the file size; the FRF is estimated from
+        the float64 signals; see docs/FORMAT.md for what re-estimating costs).
+
     Returns
     -------
     MeasureResult
@@ -201,6 +216,10 @@ def measure_robot_to_file(
     """
     out = _check_target(out, force)
     _check_rate_and_duration(fs_hz, duration_s)
+    check_seed(seed)
+    n = robot.n_joints
+    check_raw_record(duration_s * fs_hz, 3 * n, n, itemsize=4 if float32 else 8,
+                     folder=Path(out).parent, option=f"--duration {duration_s:g} at --fs {fs_hz:g}")
     n_samples = int(round(duration_s * fs_hz))
     method = "multisine" if spec.kind == "multisine" else "welch"
     if method == "welch":
@@ -208,6 +227,8 @@ def measure_robot_to_file(
             spectral.nperseg
         )
         check_record_length(n_samples, nperseg, f"--duration {duration_s:g} s at {fs_hz:g} Hz")
+        _check_segments(n_samples, nperseg, spectral, f"--duration {duration_s:g} s at"
+                        f" {fs_hz:g} Hz")
         band = _noise_band(spec, fs_hz)
     else:
         period_samples(spec, fs_hz)  # validates the period against fs before simulating
@@ -235,6 +256,7 @@ def measure_robot_to_file(
         settings=settings,
         robot_text=robot.source_text,
         controllers=controllers,
+        float32=float32,
         experiment_attrs={
             "seed": -1 if seed is None else int(seed),
             "rms_nm": list(exp.rms_nm),
@@ -290,6 +312,7 @@ def measure_record_to_file(
     transient_periods: int = 1,
     force: bool = False,
     input_kind: str = MEASURED,
+    float32: bool = False,
 ) -> MeasureResult:
     """Import a recorded SISO experiment, estimate H = PS/S, summarise and write the file.
 
@@ -316,6 +339,8 @@ def measure_record_to_file(
         What ``input`` is (stored as ``/experiment`` attr ``input_kind``): a sampled
         measurement (default; no hold delay) or the held output of a sampled controller
         (the fit then removes the hold delay 1/(2 fs)); see :mod:`frfid.inputkind`.
+    float32 : bool
+        Store the raw signals as float32 (the FRF is estimated from float64).
 
     Returns
     -------
@@ -332,6 +357,7 @@ def measure_record_to_file(
     out = _check_target(out, force, source)
     rec = import_record(source, excitation, input, output, fs_hz)
     n = rec.n_samples
+    _check_signals(rec, source)
     info = None
     if multisine_period_s is not None:
         if not (np.isfinite(multisine_period_s) and multisine_period_s > 0):
@@ -344,6 +370,7 @@ def measure_record_to_file(
         band = (float(bins[0] * rec.fs_hz / p), float(bins[-1] * rec.fs_hz / p))
     else:
         check_record_length(n, spectral.nperseg, str(source))
+        _check_segments(n, spectral.resolved_nperseg(n, rec.fs_hz), spectral, str(source))
         band = excited_band(rec.d[0], rec.fs_hz, spectral.resolved_nperseg(n, rec.fs_hz))
     frf = estimate_frf(
         rec.d, rec.u, rec.y, rec.fs_hz, settings=spectral, multisine=info, label=str(source)
@@ -379,6 +406,7 @@ def measure_record_to_file(
         },
         experiment_attrs={"source": str(source), "input_kind": input_kind},
         force=force,
+        float32=float32,
     )
     return MeasureResult(
         path=path,
@@ -432,28 +460,47 @@ def check_plot_folder(folder: str | Path | None) -> None:
 
 
 def _check_target(out: str | Path, force: bool, source: Path | None = None) -> Path:
+    """The output checked before any work (:func:`frfid.fileformat.check_output`)."""
     out = Path(out)
     if source is not None and out.exists() and out.resolve() == source.resolve():
         raise FrfidError(f"--out {out}: is the input file; choose another name")
-    if out.is_dir():
-        raise FrfidError(f"--out {out}: is a folder; expected a file name")
-    if out.exists() and not force:
-        raise FrfidError(f"{out}: exists; use --force to replace it")
-    if out.suffix.lower() not in (".h5", ".hdf5"):
-        raise FrfidError(f"--out {out}: expected an .h5 or .hdf5 file name")
-    parent = out.parent
-    while not parent.exists() and parent != parent.parent:
-        parent = parent.parent
-    if not parent.is_dir():
-        raise FrfidError(f"--out {out}: cannot write ({parent} is not a folder)")
+    check_output(out, "measurement", force=force)
     return out
 
 
 def _check_rate_and_duration(fs_hz: float, duration_s: float) -> None:
     if not (np.isfinite(fs_hz) and fs_hz > 0):
         raise FrfidError(f"--fs {fs_hz}: expected a positive sample rate in Hz")
+    check_finite_range(fs_hz, "--fs", MIN_FS_HZ, MAX_FS_HZ, "Hz")
     if not (np.isfinite(duration_s) and duration_s > 0):
         raise FrfidError(f"--duration {duration_s}: expected a positive number of seconds")
+
+
+def _check_segments(n: int, nperseg: int, spectral: SpectralSettings, where: str) -> None:
+    """Refuse a record with fewer than MIN_WELCH_SEGMENTS Welch segments: one segment
+    gives coherence 1.000 whatever the data, and no standard deviation."""
+    segments = 1 + (n - nperseg) // spectral.step(nperseg)
+    if segments < MIN_WELCH_SEGMENTS:
+        raise FrfidError(
+            f"{where}: {n} samples give {segments} Welch segment(s) of {nperseg}; coherence"
+            f" and H_std need at least {MIN_WELCH_SEGMENTS} (a longer record or a smaller"
+            " --nperseg)"
+        )
+
+
+def _check_signals(rec: Any, source: Path) -> None:
+    """Imported signals: finite and below MAX_ABS_SIGNAL (larger values overflow the
+    spectra and would write a non-finite FRF)."""
+    for name in ("d", "u", "y"):
+        x = np.asarray(getattr(rec, name))
+        if x.size == 0:
+            raise FrfidError(f"{source}: {name}: no samples")
+        if not np.all(np.isfinite(x)):
+            raise FrfidError(f"{source}: {name}: expected finite samples (found NaN or inf)")
+        peak = float(np.max(np.abs(x)))
+        if peak > MAX_ABS_SIGNAL:
+            raise FrfidError(f"{source}: {name}: |x| up to {peak:.3g}, above {MAX_ABS_SIGNAL:g};"
+                             " rescale the record (its spectra would overflow)")
 
 
 def _noise_band(spec: ExcitationSpec, fs_hz: float) -> tuple[float, float]:

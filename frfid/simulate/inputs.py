@@ -35,6 +35,7 @@ __all__ = [
     "DEFAULT_MASTER_FILE",
     "DEFAULT_SLAVE_FILE",
     "SimInputs",
+    "check_input_roles",
     "gather_inputs",
     "read_file_robot",
     "read_joint_models",
@@ -166,6 +167,53 @@ def _tuned_bandwidth(path: Path) -> float | None:
             return read_json_attr(g, "bandwidth")
 
 
+def check_input_roles(master_path: str | Path, slave_path: str | Path) -> None:
+    """Refuse input files in the wrong role before anything is made or written into them.
+
+    An existing ``--master``/``--slave`` file must be an frfid file (not a results file,
+    not a file that is not HDF5) of a robot frfid can simulate (a ``/robot`` description
+    or a built-in robot; an imported record names neither); a file of the built-in
+    master given as ``--slave`` (or the other way round) is refused, as is one file
+    given for both roles.
+
+    Raises
+    ------
+    FrfidError
+        ``--slave FILE: ...`` naming the option, the file and what it holds.
+    """
+    from frfid.fileformat import file_kind
+
+    master_path, slave_path = Path(master_path), Path(slave_path)
+    if master_path.exists() and slave_path.exists() and master_path.resolve() == \
+            slave_path.resolve():
+        raise FrfidError(f"--master {master_path} and --slave {slave_path}: the same file;"
+                         " expected the master's and the slave's")
+    for role, path in (("master", master_path), ("slave", slave_path)):
+        if not path.exists():
+            continue
+        kind = file_kind(path)
+        if kind in ("results", "other"):
+            what = "a results file (frfid simulate)" if kind == "results" else "not an HDF5 file"
+            raise FrfidError(f"--{role} {path}: {what}; expected the {role}'s measurement")
+        with open_for_reading(path) as f:
+            has_text = "robot" in f and isinstance(f["robot"], h5py.Dataset)
+            name = f.attrs.get("robot", "")
+            name = name.decode(errors="replace") if isinstance(name, bytes) else str(name)
+        if has_text:
+            name = read_file_robot(path, role).name
+        elif name and name not in BUILTIN_ROBOTS:
+            raise FrfidError(
+                f"--{role} {path}: a measurement of {name or 'an unnamed robot'!r} without"
+                " a robot description (/robot); the simulator needs a robot measured with"
+                " frfid measure --robot"
+            )
+        other = "slave" if role == "master" else "master"
+        if name == other:
+            raise FrfidError(f"--{role} {path}: holds the {other}'s measurement (robot"
+                             f" {name!r}); expected the {role}'s (are --master and --slave"
+                             " swapped?)")
+
+
 def read_stored_inputs(master_path: str | Path, slave_path: str | Path) -> SimInputs:
     """Read robots, fits and tuned controllers from existing files (nothing is made).
 
@@ -268,6 +316,7 @@ def gather_inputs(
     say = message or (lambda text: None)
     tick = progress or (lambda fraction: None)
     master_path, slave_path = Path(master_path), Path(slave_path)
+    check_input_roles(master_path, slave_path)  # before anything is written into them
     made: list[str] = []
     steps = [
         ("master", master_path, seed, False),

@@ -26,6 +26,7 @@ from typing import Any
 import numpy as np
 
 from frfid.errors import FrfidError
+from frfid.limits import MAX_SUBSTEPS, check_label
 from frfid.simulate.bezier import Segment, Trajectory, bezier
 
 __all__ = [
@@ -461,6 +462,14 @@ def _parse_segments(doc: _Table, start: tuple, surface_y: float, x_start: float)
     return tuple(segs)
 
 
+def _substeps(integ: _Table) -> int:
+    n = integ.integer("substeps", 4)
+    if n > MAX_SUBSTEPS:
+        raise FrfidError(f"{integ.where('substeps')}: expected an integer in [1, {MAX_SUBSTEPS}],"
+                         f" got {n}")
+    return n
+
+
 def parse_scenario(text: str, source: str = "<string>") -> Scenario:
     """Parse and validate the text of a scenario TOML file (see :func:`load_scenario`)."""
     try:
@@ -493,7 +502,7 @@ def parse_scenario(text: str, source: str = "<string>") -> Scenario:
     integ = doc.sub("integrator")
     gains = doc.sub("gains")
     scenario = Scenario(
-        name=str(doc.get("name", Path(source).stem)),
+        name=check_label(doc.get("name", Path(source).stem), f"{source}: name"),
         description=str(doc.get("description", "")),
         surface_y_m=y_e,
         start=start,
@@ -515,7 +524,7 @@ def parse_scenario(text: str, source: str = "<string>") -> Scenario:
         ),
         segments=segments,
         cycles=cycles,
-        substeps=integ.integer("substeps", 4),
+        substeps=_substeps(integ),
         settle_s=doc.sub("trajectory").num("settle_s", 0.0, lo=0.0),
         source=source,
         source_text=text,

@@ -1,0 +1,175 @@
+"""Documented limits, checked before any long work (``docs/RELIABILITY.md``, "Limits").
+
+Every check raises :class:`FrfidError` with a one-line message naming the option or the
+file field, so a request that would run out of memory, fill the disk, overflow or run
+for hours is refused in the first second instead.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import shutil
+from pathlib import Path
+from typing import Any
+
+from frfid.errors import FrfidError
+
+__all__ = [
+    "MAX_ABS_SIGNAL",
+    "MAX_FS_HZ",
+    "MAX_RATE_HZ",
+    "MAX_RAW_BYTES",
+    "MAX_SEED",
+    "MAX_SIM_STEPS",
+    "MAX_SUBSTEPS",
+    "MIN_FS_HZ",
+    "MIN_WELCH_SEGMENTS",
+    "check_finite_range",
+    "check_label",
+    "check_raw_record",
+    "check_seed",
+    "check_sim_steps",
+]
+
+#: Sample rates of the simulated rig and of imported records, Hz.
+MIN_FS_HZ = 1e-3
+MAX_FS_HZ = 1e6
+#: Raw signals of one measurement (all experiments, all channels), bytes: 8 GiB
+#: (a 3000 s measurement of the 3-joint rig at 4 kHz is 2.6 GB in float64, half in float32).
+MAX_RAW_BYTES = 8 * 2**30
+#: Seeds: numpy's SeedSequence takes non-negative integers; stored as int64.
+MAX_SEED = 2**63 - 1
+#: Control rate of the simulator, Hz, and ode3 steps per control period.
+MAX_RATE_HZ = 1e5
+MAX_SUBSTEPS = 1000
+#: Integration steps of one ``frfid simulate`` (all environments): 1e9 is about an hour.
+MAX_SIM_STEPS = 1e9
+#: Largest |value| accepted in an imported signal (squares and cross-spectra of larger
+#: values overflow float64).
+MAX_ABS_SIGNAL = 1e100
+#: A coherence (and a standard deviation) needs at least this many averaged segments.
+MIN_WELCH_SEGMENTS = 2
+
+_BAD_LABEL_CHARS = set('/\\\0:*?"<>|')
+
+
+def check_label(name: Any, where: str) -> str:
+    """A name used in file names (robot, scenario): a label, never a path.
+
+    Parameters
+    ----------
+    name : str
+    where : str
+        ``file: key`` for the message.
+
+    Raises
+    ------
+    FrfidError
+        Empty, longer than 100 characters, ``.``/``..``, starting with ``.`` or ``-``,
+        or holding a path separator or a control character.
+
+    Examples
+    --------
+    >>> check_label("slave", "slave.toml: name")
+    'slave'
+    """
+    ok = isinstance(name, str) and 0 < len(name) <= 100
+    if ok:
+        ok = not (name.startswith((".", "-")) or set(name) & _BAD_LABEL_CHARS
+                  or any(ord(c) < 32 for c in name) or os.sep in name
+                  or (os.altsep is not None and os.altsep in name))
+    if not ok:
+        raise FrfidError(
+            f"{where}: expected a plain name (letters, digits, '_', '-', no '/', '..' or"
+            f" leading '.'), got {name!r}; it names output files, which come only from"
+            " the command line"
+        )
+    return name
+
+
+def check_finite_range(value: Any, option: str, lo: float, hi: float, unit: str = "",
+                       lo_open: bool = False) -> float:
+    """A finite number in [lo, hi] (``(lo, hi]`` with ``lo_open``)."""
+    try:
+        v = float(value)
+    except (TypeError, ValueError, OverflowError):
+        v = math.nan
+    ok = math.isfinite(v) and (v > lo if lo_open else v >= lo) and v <= hi
+    if not ok:
+        left = "(" if lo_open else "["
+        raise FrfidError(f"{option} {value}: expected a finite number in {left}{lo:g},"
+                         f" {hi:g}]{' ' + unit if unit else ''}")
+    return v
+
+
+def check_seed(seed: Any, option: str = "--seed") -> int | None:
+    """A seed in [0, 2**63 - 1] (None: a fresh random seed)."""
+    if seed is None:
+        return None
+    if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed <= MAX_SEED:
+        raise FrfidError(f"{option} {seed}: expected an integer in [0, 2**63 - 1]")
+    return seed
+
+
+def check_raw_record(
+    n_samples: float, channels: int, experiments: int, *, itemsize: int = 8,
+    folder: str | Path | None = None, option: str = "--duration/--fs",
+) -> int:
+    """Refuse a measurement whose raw signals exceed :data:`MAX_RAW_BYTES` or the disk.
+
+    Parameters
+    ----------
+    n_samples : float
+        Samples per experiment.
+    channels : int
+        Signals recorded per experiment (d, u, y of every joint).
+    experiments : int
+    itemsize : int
+        Bytes per stored value (8: float64, 4: ``--float32``).
+    folder : path, optional
+        Where the file goes; its free space must hold the estimate.
+    option : str
+        Named in the message.
+
+    Returns
+    -------
+    int
+        The estimated bytes.
+    """
+    est = float(n_samples) * channels * experiments * itemsize
+    if not math.isfinite(est) or est > MAX_RAW_BYTES:
+        raise FrfidError(
+            f"{option}: {n_samples:.4g} samples x {channels} channels x {experiments}"
+            f" experiments x {itemsize} B = {est / 2**30:.3g} GiB of raw signals, above"
+            f" the limit of {MAX_RAW_BYTES / 2**30:g} GiB (docs/RELIABILITY.md); shorten"
+            " --duration or lower --fs"
+        )
+    if folder is not None:
+        parent = Path(folder)
+        while not parent.exists() and parent != parent.parent:
+            parent = parent.parent
+        try:
+            free = shutil.disk_usage(parent).free
+        except OSError:
+            free = None
+        if free is not None and est > free:
+            raise FrfidError(
+                f"{option}: the raw signals need about {est / 2**20:.4g} MiB and {parent}"
+                f" has {free / 2**20:.4g} MiB free"
+            )
+    return int(est)
+
+
+def check_sim_steps(duration_s: float, rate_hz: float, substeps: int, environments: int,
+                    where: str = "simulate") -> float:
+    """Refuse a simulation of more than :data:`MAX_SIM_STEPS` integration steps."""
+    steps = float(duration_s) * float(rate_hz) * int(substeps) * int(environments)
+    if not math.isfinite(steps) or steps > MAX_SIM_STEPS:
+        raise FrfidError(
+            f"{where}: {duration_s:g} s x {rate_hz:g} Hz x {substeps} substeps x"
+            f" {environments} environment(s) = {steps:.3g} integration steps, above the"
+            f" limit of {MAX_SIM_STEPS:.0e} (docs/RELIABILITY.md); lower --rate, the"
+            " scenario's integrator.substeps or its duration"
+        )
+    return steps
