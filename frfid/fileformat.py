@@ -412,7 +412,7 @@ def check_output(
     while not parent.exists() and parent != parent.parent:
         parent = parent.parent
     if not parent.is_dir():
-        raise FrfidError(f"{option} {given}: {parent} is not a folder")
+        raise FrfidError(f"{option} {given}: cannot write ({parent} is not a folder)")
     if not os.access(parent, os.W_OK | os.X_OK):
         reason = "read-only file system" if _read_only_fs(parent) else "permission denied"
         raise FrfidError(f"{option} {given}: cannot write into {parent} ({reason})")
