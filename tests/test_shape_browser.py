@@ -170,6 +170,8 @@ def test_shape_page_end_to_end(served):
             _type(page, "frfid-field-zeta_p", "0")
             _wait_text(page, "#frfid-msg", "refused")
             assert "zeta_p" in page.locator("#frfid-msg").inner_text()
+            sync_api.expect(page.locator(".frfid-field-zeta_p input").first).to_have_value(
+                "0.5", timeout=STEP_TIMEOUT_MS)  # the box shows the kept value again
             page.screenshot(path=str(folder / "03-refused.png"), full_page=True)
 
             page.locator(".frfid-save button").click()

@@ -196,7 +196,7 @@ class ShapeApp:
             new = replace(e, **{field_name: float(value)})
         except (FrfidError, TypeError, ValueError) as exc:
             self._message(f"refused: {exc}", "danger")
-            self._refresh_editor()
+            self._later(self._refresh_editor)  # the boxes show the kept value again
             return False
         old = getattr(e, field_name)
         return self.apply(self.chain.replace(index, new),
@@ -409,6 +409,16 @@ class ShapeApp:
         idx = self._mark_index[i]
         self.selected = idx
         self.move_frequency(float(xs[i]))
+
+    @staticmethod
+    def _later(fn: Any) -> None:
+        """Run ``fn`` on the server's next tick (a widget reset inside the browser edit's own
+        callback would not be sent back to that browser); at once without a server."""
+        doc = pn.state.curdoc
+        if doc is not None and getattr(doc, "session_context", None) is not None:
+            doc.add_next_tick_callback(fn)
+        else:
+            fn()
 
     # ------------------------------------------------------------------ drawing
     def _message(self, text: str, kind: str = "info") -> None:
