@@ -161,7 +161,7 @@ def test_shape_page_end_to_end(served):
                 ("pm", "frf", mf.phase_margin_deg), ("pm", "model", mm.phase_margin_deg),
                 ("gm_up", "frf", mf.gain_margin_upper_db),
                 ("gm_up", "model", mm.gain_margin_upper_db),
-                ("ms", "frf", mf.modulus_margin_db), ("fc", "frf", mf.crossover_hz),
+                ("ms", "frf", mf.peak_sensitivity_db), ("fc", "frf", mf.crossover_hz),
             ):
                 assert _shown(page, key, src) == pytest.approx(ref, abs=0.006), (key, src)
             assert "changed:" in page.locator("#frfid-changed").inner_text()

@@ -79,7 +79,7 @@ def test_hand_notch_gives_the_automatic_designs_margins(master_file):
     for key, ours, ref in (
         ("pm", auto.margins_frf.phase_margin_deg, auto.margins_model.phase_margin_deg),
         ("gm_up", auto.margins_frf.gain_margin_upper_db, auto.margins_model.gain_margin_upper_db),
-        ("ms", auto.margins_frf.modulus_margin_db, auto.margins_model.modulus_margin_db),
+        ("ms", auto.margins_frf.peak_sensitivity_db, auto.margins_model.peak_sensitivity_db),
     ):
         row = _row(app, key)
         assert row["frf_value"] == pytest.approx(ours, abs=0.1), key

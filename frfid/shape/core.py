@@ -237,7 +237,7 @@ _ROWS = (
     ("phase margin (deg)", "pm", lambda m, fc: m.phase_margin_deg, ".2f", "deg"),
     ("upper gain margin (dB)", "gm_up", lambda m, fc: m.gain_margin_upper_db, ".2f", "dB"),
     ("lower gain margin (dB)", "gm_lo", lambda m, fc: m.gain_margin_lower_db, ".2f", "dB"),
-    ("peak |S| (dB)", "ms", lambda m, fc: m.modulus_margin_db, ".2f", "dB"),
+    ("peak |S| (dB)", "ms", lambda m, fc: m.peak_sensitivity_db, ".2f", "dB"),
     ("closed-loop bandwidth (Hz)", "bw", lambda m, fc: m.closed_loop_bandwidth_hz, ".3f", "Hz"),
 )
 
@@ -435,7 +435,7 @@ def update(
         T = L / (1 + L)
         Sm = None if Lm is None else 1 / (1 + Lm)
         Tm = None if Lm is None else Lm / (1 + Lm)
-    ms_lin = 10 ** (mf.modulus_margin_db / 20)
+    ms_lin = 10 ** (mf.peak_sensitivity_db / 20)
     cre, cim = _circle(-1 + 0j, 1 / ms_lin)
     rre, rim = _circle(-1 + 0j, 10 ** (-MS_REFERENCE_DB / 20))
     t, y, step = _step(loop, fc)

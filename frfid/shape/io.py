@@ -21,7 +21,13 @@ import h5py
 import numpy as np
 
 from frfid.errors import FrfidError
-from frfid.fileformat import open_for_reading, read_frf, update_file, write_json_attr
+from frfid.fileformat import (
+    mark_format_version,
+    open_for_reading,
+    read_frf,
+    update_file,
+    write_json_attr,
+)
 from frfid.shape.core import ShapePlant, ShapeView
 from frfid.tune.chain import Chain
 from frfid.tune.design import DesignSpec
@@ -178,6 +184,7 @@ def write_shaped(
     created = datetime.now(UTC).isoformat(timespec="seconds")
 
     def change(f: h5py.File) -> None:
+        mark_format_version(f)
         g = f.require_group("tune")
         if name in g:
             del g[name]
@@ -201,7 +208,8 @@ def write_shaped(
             "phase_crossovers_hz": basis.phase_crossovers_hz,
             "gain_margins_db": basis.gain_margins_db,
         })
-        j.attrs["modulus_margin"] = float(basis.modulus_margin_db)
+        j.attrs["peak_sensitivity_db"] = float(basis.peak_sensitivity_db)
+        j.attrs["modulus_margin"] = float(basis.modulus_margin)
         j.attrs["closed_loop_bandwidth_hz"] = _nan(basis.closed_loop_bandwidth_hz)
         write_json_attr(j, "margins", _margins_attr(view))
         write_json_attr(j, "settings", {"rate_hz": float(rate_hz), "origin": "shaped"})
