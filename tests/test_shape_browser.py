@@ -174,6 +174,14 @@ def test_shape_page_end_to_end(served):
                 "0.5", timeout=STEP_TIMEOUT_MS)  # the box shows the kept value again
             page.screenshot(path=str(folder / "03-refused.png"), full_page=True)
 
+            # A tap on the open-loop Bode magnitude moves the selected element (the notch);
+            # undo puts it back.
+            box = page.locator(".frfid-bode-mag").first.bounding_box()
+            page.mouse.click(box["x"] + 0.45 * box["width"], box["y"] + 0.5 * box["height"])
+            _wait_text(page, "#frfid-last", "on the Bode plot")
+            page.locator(".frfid-undo button").click()
+            _wait_text(page, "#frfid-last", "undo")
+
             page.locator(".frfid-save button").click()
             _wait_text(page, "#frfid-msg", "saved")
             page.screenshot(path=str(folder / "04-saved.png"), full_page=True)

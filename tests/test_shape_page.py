@@ -157,3 +157,25 @@ def test_joint_selector_keeps_each_joints_chain(master_file):
     assert app.plant.name == "joint2" and app.chain[0].k != 1.5
     app.w_joint.value = "joint1"
     assert app.chain[0].k == 1.5
+
+
+def test_drag_on_the_bode_plot_moves_the_element(master_file):
+    """A PointDrawTool drag changes the marker source in the browser; the server's
+    on_change callback moves that element (here the change is made from Python)."""
+    app = ShapeApp(master_file, joint=1)
+    data = dict(app.src_marks.data)
+    i = app._mark_index.index(3)  # the low-pass's marker
+    xs = list(data["x"])
+    xs[i] = 33.0
+    app.src_marks.data = {**data, "x": xs}
+    assert app.selected == 3 and app.chain[3].f_hz == pytest.approx(33.0)
+    assert "-&gt; 33 Hz on the Bode plot" in app.msg.object
+
+
+def test_notebook_object(master_file):
+    import panel as pn
+
+    from frfid import shape
+
+    obj = shape.app(master_file, joint=2)
+    assert isinstance(obj, pn.viewable.Viewable)

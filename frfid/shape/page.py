@@ -294,7 +294,7 @@ class ShapeApp:
         self.src_step = ColumnDataSource(dict(t=[], y=[]))
 
         m = self.f_mag = _fig("open loop |L| (dB): FRF +-2 sigma, model; tap/drag moves the "
-                              "selected element")
+                              "selected element", css_classes=["frfid-bode-mag"])
         m.varea("f", "lo", "hi", source=self.src_frf, fill_color=_FRF_COLOR, fill_alpha=0.2,
                 legend_label="FRF +-2 sigma")
         m.line("f", "mag", source=self.src_frf, color=_FRF_COLOR, legend_label="FRF")
