@@ -331,7 +331,7 @@ def _zoh_step_states(Ad: np.ndarray, Bd: np.ndarray, n_steps: int) -> np.ndarray
 def _step(loop: control.TransferFunction | None, fc_hz: float):
     """Step of T = L/(1+L) on the model, exact at the samples (zero-order hold of a step).
 
-    Hand-written instead of :func:`control.step_response` (40 ms here: it rebuilds the
+    Hand-written instead of :func:`control.step_response` (5x the CPU time: it rebuilds the
     state space and simulates generally); the state space is scipy's ``tf2ss`` and the
     exact discretisation one :func:`scipy.linalg.expm` of the augmented matrix.
     """
