@@ -70,7 +70,8 @@ def test_cross_spectra_equal_scipy_csd(settings):
                     x[e, b], x[e, a], 1000.0, settings.window, nper, noverlap, detrend=detrend
                 )
                 assert np.allclose(freq, f_ref)
-                assert np.allclose(G[e, a, b], g_ref, rtol=1e-10, atol=1e-12 * np.abs(g_ref).max())
+                # equal to 1e-12 of the spectrum's peak (the issue's tolerance)
+                assert np.abs(G[e, a, b] - g_ref).max() <= 1e-12 * np.abs(g_ref).max()
     assert n_seg == (6000 - nper) // settings.step(nper) + 1
 
 
@@ -305,12 +306,45 @@ def test_single_input_several_outputs_open_loop():
 
 
 def test_chunked_segments_give_the_same_spectra(monkeypatch):
-    import frfid.measure.estimate as est
+    import frfid.measure.welch as welch
 
     x = np.random.default_rng(5).standard_normal((2, 3, 20_000)).cumsum(axis=-1)
     settings = SpectralSettings(nperseg=1024)
     _, whole, k, _ = cross_spectra(x, 100.0, settings)
-    monkeypatch.setattr(est, "MAX_CHUNK_VALUES", 2 * 3 * 1024 * 5)  # 5 segments per chunk
+    monkeypatch.setattr(welch, "segment_batch", lambda n_ch, nper: 5)  # 5 segments per rfft
     _, chunked, k2, _ = cross_spectra(x, 100.0, settings)
     assert k == k2 == 38
     assert np.allclose(chunked, whole, rtol=0, atol=1e-13 * np.abs(whole).max())
+
+
+@pytest.mark.parametrize("chunk", [1, 700, 1024, 1500, 4096, 19_999])
+def test_streamed_chunks_give_the_one_shot_spectra(chunk):
+    """Feeding a record chunk by chunk (any length, shorter or longer than a segment)
+    carries the segments across chunks: the same segments and sums as one call."""
+    from frfid.measure.estimate import welch_accumulator, welch_result
+
+    x = np.random.default_rng(6).standard_normal((2, 3, 20_000)).cumsum(axis=-1)
+    settings = SpectralSettings(nperseg=1024, overlap=0.3)
+    _, whole, k, n_eff = cross_spectra(x, 100.0, settings)
+    acc = welch_accumulator(2, 3, x.shape[-1], 100.0, settings)
+    for k0 in range(0, x.shape[-1], chunk):
+        acc.feed([x[:, :1, k0 : k0 + chunk].transpose(0, 2, 1),
+                  x[:, 1:, k0 : k0 + chunk].transpose(0, 2, 1)])
+    _, streamed, k2, n_eff2 = welch_result(acc, 100.0, settings)
+    assert k2 == k and n_eff2 == n_eff and acc.n_samples == x.shape[-1]
+    assert np.abs(streamed - whole).max() <= 1e-13 * np.abs(whole).max()
+
+
+def test_inf_and_nan_anywhere_are_refused():
+    """The O(1)-pass input check sees a bad sample wherever it is (also in the tail no
+    segment uses) and names the signal."""
+    rng = np.random.default_rng(0)
+    d = rng.standard_normal((1, 4100))
+    u = rng.standard_normal((1, 4100, 1))
+    y = rng.standard_normal((1, 4100, 1))
+    for name, arr, value in (("input", u, np.inf), ("output", y, -np.inf), ("output", y, np.nan)):
+        bad = arr.copy()
+        bad.reshape(-1)[-1] = value
+        args = (d, bad, y) if name == "input" else (d, u, bad)
+        with pytest.raises(FrfidError, match=f"{name}: expected finite"):
+            estimate_frf(*args, 1000.0, settings=SpectralSettings(nperseg=512))

@@ -15,11 +15,12 @@ inputs u (n_in channels) and outputs y (n_out channels). With the loop ``u = d -
 Both are ratios of cross-spectra with d (the excitation is the instrument), so noise on u
 and y does not bias them, unlike an estimate from u and y alone in a closed loop.
 
-**Noise excitation** (Welch): all channels of all experiments are cut into segments at
-once (a strided view), detrended (least-squares line removed by default), windowed and
-transformed in one ``rfft`` call per chunk of at most ``MAX_CHUNK_VALUES`` samples; the
-cross-spectral matrix of all channels per experiment is one batched matrix product per
-line. The spectra use scipy's conventions
+**Noise excitation** (Welch): :class:`frfid.measure.welch.WelchAccumulator` reads each
+segment of every channel once (detrended: least-squares line removed by default, and
+windowed by a compiled kernel), transforms the segments in batched ``rfft`` calls sized
+from the cache, and accumulates the cross-spectral matrix of all channels per experiment
+and line (the same accumulator streams long records chunk by chunk). The spectra use
+scipy's conventions
 (one-sided density, V^2/Hz), so ``G[e, a, b]`` equals ``scipy.signal.csd(x_b, x_a)`` for
 the same window, segment length and overlap. Default segment length: see
 :func:`default_nperseg`.
@@ -51,11 +52,11 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from scipy import fft as sp_fft
 from scipy import signal
 
 from frfid.errors import FrfidError
 from frfid.frf import FRF
+from frfid.measure.welch import WelchAccumulator
 
 __all__ = [
     "MultisineInfo",
@@ -64,13 +65,17 @@ __all__ = [
     "default_nperseg",
     "effective_averages",
     "estimate_frf",
+    "estimator_pairs",
+    "frf_from_accumulator",
     "sensitivity_route",
+    "welch_accumulator",
+    "welch_from_spectra",
+    "welch_result",
 ]
 
 DEFAULT_SEGMENT_S = 4.0  # target segment length for the default nperseg, s
 MIN_SEGMENTS = 8  # the default nperseg leaves at least this many (50 %-overlapping) segments
 MIN_NPERSEG = 16
-MAX_CHUNK_VALUES = 2**21  # samples transformed per rfft call in cross_spectra (16 MB)
 
 
 @dataclass(frozen=True)
@@ -330,56 +335,52 @@ def cross_spectra(
     ((1, 2, 2, 129), 31)
     """
     x = np.asarray(x, dtype=float)
-    n = x.shape[-1]
-    nperseg = settings.resolved_nperseg(n, fs_hz)
-    step = settings.step(nperseg)
+    acc = welch_accumulator(x.shape[0], x.shape[1], x.shape[-1], fs_hz, settings)
+    acc.feed([x.transpose(0, 2, 1)])
+    return welch_result(acc, fs_hz, settings)
+
+
+def welch_accumulator(
+    n_exp: int,
+    n_channels: int,
+    n_samples: int,
+    fs_hz: float,
+    settings: SpectralSettings,
+    n_in: int | None = None,
+) -> WelchAccumulator:
+    """An empty :class:`~frfid.measure.welch.WelchAccumulator` for records of ``n_samples``
+    (the segment length is resolved from the full record length, as in one call).
+
+    ``n_in`` given: the channels are (d, n_in inputs, outputs) and only the pairs
+    :func:`estimate_frf` uses are accumulated (:func:`estimator_pairs`); None: all pairs.
+    """
+    nperseg = settings.resolved_nperseg(n_samples, fs_hz)
     win = signal.get_window(settings.window, nperseg)
-    segs = np.lib.stride_tricks.sliding_window_view(x, nperseg, axis=-1)[..., ::step, :]
-    n_seg = segs.shape[-2]
-    # Segments are transformed in chunks of at most MAX_CHUNK_VALUES samples: memory stays
-    # bounded, and 16 MB blocks are reused by the allocator instead of being page-faulted
-    # in afresh (a fresh process estimated 3 x 7 x 400k samples in 2.1 s in one chunk,
-    # 1.0 s in 16 MB chunks; a warm one in 0.64 s and 0.79 s).
-    per_seg = max(1, int(np.prod(segs.shape[:-2])) * nperseg)
-    chunk = max(1, MAX_CHUNK_VALUES // per_seg)
-    G = np.zeros((x.shape[0], nperseg // 2 + 1, x.shape[1], x.shape[1]), complex)
-    for k0 in range(0, n_seg, chunk):
-        G += _segment_products(segs[..., k0 : k0 + chunk, :], win, settings.detrend)
-    G = G.transpose(0, 2, 3, 1)
-    scale = np.full(nperseg // 2 + 1, 2.0 / (fs_hz * float(np.sum(win**2)) * n_seg))
-    scale[0] /= 2
-    if nperseg % 2 == 0:
-        scale[-1] /= 2
-    G = G * scale
-    freq = np.fft.rfftfreq(nperseg, 1.0 / fs_hz)
-    return freq, G, n_seg, effective_averages(win, step, n_seg)
+    pairs = None if n_in is None else estimator_pairs(n_in, n_channels - 1 - n_in)
+    return WelchAccumulator(
+        n_exp, n_channels, win, settings.step(nperseg), settings.detrend, pairs=pairs
+    )
 
 
-def _segment_products(segs: np.ndarray, win: np.ndarray, detrend: str) -> np.ndarray:
-    """Sum over segments of X X^H per line, (n_exp, F, C, C), for segments (n_exp, C, K, M)."""
-    nperseg = win.size
-    # scipy.fft with workers=-1 spreads the transforms over all cores (numpy's is serial).
-    X = sp_fft.rfft(segs * win, axis=-1, workers=-1)  # (n_exp, C, K, F)
-    if detrend != "none":
-        # Detrend in the frequency domain (the FFT is linear): subtracting the segment's
-        # mean m and slope b (least squares) before windowing equals subtracting
-        # m FFT(w) + b FFT(t w) after, which spares full passes over the segments.
-        # FFT(w) of the usual windows is negligible beyond a few bins (Hann: 2): only
-        # the bins above 1e-13 of its peak are corrected.
-        w0 = np.fft.rfft(win)
-        k0 = int(np.nonzero(np.abs(w0) > 1e-13 * np.abs(w0).max())[0].max()) + 1
-        mean_part = segs.mean(axis=-1)[..., None] * w0[:k0]
-        if detrend == "linear":
-            tc = np.arange(nperseg) - (nperseg - 1) / 2.0
-            slope = (segs @ tc) / float(tc @ tc)
-            trend = slope[..., None] * np.fft.rfft(tc * win)
-            trend[..., :k0] += mean_part
-            X -= trend
-        else:
-            X[..., :k0] -= mean_part
-    # Cross-spectral matrix per line: one batched matmul over (experiment, line).
-    Xf = np.ascontiguousarray(X.transpose(0, 3, 1, 2))  # (n_exp, F, C, K)
-    return Xf @ np.conj(Xf.swapaxes(-1, -2))
+def estimator_pairs(n_in: int, n_out: int) -> np.ndarray:
+    """The channel pairs the estimate needs, (C, C) bool for channels (d, u, y): d with
+    every channel, u with u and with y (for H_std), and each y with itself."""
+    c = 1 + n_in + n_out
+    iu = slice(1, 1 + n_in)
+    want = np.zeros((c, c), bool)
+    want[0, :] = True
+    want[iu, 1:] = True
+    want[np.arange(c), np.arange(c)] = True
+    return want
+
+
+def welch_result(
+    acc: WelchAccumulator, fs_hz: float, settings: SpectralSettings
+) -> tuple[np.ndarray, np.ndarray, int, float]:
+    """``(freq_hz, G, n_segments, n_eff)`` of a fed accumulator (see :func:`cross_spectra`)."""
+    G = acc.density(fs_hz)
+    freq = np.fft.rfftfreq(acc.nperseg, 1.0 / fs_hz)
+    return freq, G, acc.n_segments, effective_averages(acc.window, acc.step, acc.n_segments)
 
 
 def estimate_frf(
@@ -456,19 +457,60 @@ def estimate_frf(
     """
     d, u, y, order = _check_inputs(d, u, y, fs_hz, excited, controller_frf, label)
     if multisine is not None:
+        _check_values(*_numpy_ranges(d, u, y), u.shape[2], label)
         info = MultisineInfo.coerce(multisine, fs_hz)
         freq, S, PS, coh, H, var_term = _multisine_estimate(d, u, y, fs_hz, order, info, label)
     else:
-        freq, S, PS, coh, H, var_term = _welch_estimate(d, u, y, fs_hz, order, settings)
+        acc = welch_accumulator(d.shape[0], 1 + u.shape[2] + y.shape[2], d.shape[1], fs_hz,
+                                settings, n_in=u.shape[2])
+        acc.feed([d[:, :, None], u, y])
+        _check_values(*acc.ranges(), u.shape[2], label)
+        return frf_from_accumulator(
+            acc, fs_hz, u.shape[2], order, settings=settings, controller_frf=controller_frf,
+            band_hz=band_hz,
+        )
+    return _assemble(freq, S, PS, coh, H, var_term, controller_frf, band_hz)
+
+
+def frf_from_accumulator(
+    acc: WelchAccumulator,
+    fs_hz: float,
+    n_in: int,
+    order: np.ndarray | None = None,
+    *,
+    settings: SpectralSettings = SpectralSettings(),
+    controller_frf: Callable[[np.ndarray], np.ndarray] | None = None,
+    band_hz: tuple[float, float] | None = None,
+) -> FRF:
+    """The Welch estimate (every output of :func:`estimate_frf`) from an accumulator fed
+    with the channels ``d, u (n_in), y`` of each experiment, e.g. chunk by chunk while a
+    long record is measured.
+
+    ``order[j]`` is the experiment exciting input j (default: experiment j); ``settings``
+    must be the ones :func:`welch_accumulator` was built with.
+    """
+    order = np.arange(acc.n_exp) if order is None else np.asarray(order)
+    n_out = acc.n_channels - 1 - n_in
+    freq, G, _, n_eff = welch_result(acc, fs_hz, settings)
+    freq, S, PS, coh, H, var_term, S_inv = welch_from_spectra(
+        freq, G, n_eff, n_in, n_out, order, settings
+    )
+    return _assemble(freq, S, PS, coh, H, var_term, controller_frf, band_hz, S_inv)
+
+
+def _assemble(freq, S, PS, coh, H, var_term, controller_frf, band_hz, S_inv=None) -> FRF:
     H_std = np.sqrt(var_term)
     H_sens = None
     if controller_frf is not None:
-        H_sens = sensitivity_route(S, _controller_values(controller_frf, freq, u.shape[2]))
+        C = _controller_values(controller_frf, freq, S.shape[0])
+        H_sens = sensitivity_route(S, C, S_inv)
     frf = FRF(freq, H, H_sens=H_sens, S=S, PS=PS, coherence=coh, H_std=H_std)
     return _restrict(frf, band_hz) if band_hz is not None else frf
 
 
-def sensitivity_route(S: np.ndarray, C: np.ndarray) -> np.ndarray:
+def sensitivity_route(
+    S: np.ndarray, C: np.ndarray, S_inv: np.ndarray | None = None
+) -> np.ndarray:
     """Route 1, ``H = C^-1 (S^-1 - I)`` for a diagonal controller.
 
     Parameters
@@ -477,6 +519,8 @@ def sensitivity_route(S: np.ndarray, C: np.ndarray) -> np.ndarray:
         Input sensitivity u/d.
     C : ndarray, shape (n, F), complex
         Diagonal controller values C_i(f).
+    S_inv : ndarray, shape (n, n, F), optional
+        ``S^-1`` when already computed.
 
     Returns
     -------
@@ -489,7 +533,7 @@ def sensitivity_route(S: np.ndarray, C: np.ndarray) -> np.ndarray:
     array([[[2.]]])
     """
     n = S.shape[0]
-    Sinv = np.linalg.inv(S.transpose(2, 0, 1)).transpose(1, 2, 0)
+    Sinv = _inverse(S) if S_inv is None else S_inv
     return (Sinv - np.eye(n)[:, :, None]) / C[:, None, :]
 
 
@@ -521,18 +565,6 @@ def _check_inputs(
         raise FrfidError(
             f"{where}u {u.shape} and y {y.shape}: expected ({n_exp}, {n}, channels) like d"
         )
-    for name, arr in (("excitation", d), ("input", u), ("output", y)):
-        if not np.all(np.isfinite(arr)):
-            raise FrfidError(f"{where}{name}: expected finite samples, found NaN or Inf")
-    if np.any(np.std(d, axis=1) == 0):
-        raise FrfidError(f"{where}excitation: zero variance (expected a varying signal)")
-    for name, arr in (("input", u), ("output", y)):
-        flat = np.nonzero(np.all(np.std(arr, axis=1) == 0, axis=0))[0]
-        if flat.size:
-            raise FrfidError(
-                f"{where}{name} channel {int(flat[0])}: zero variance in every experiment "
-                "(expected a signal that responds to the excitation)"
-            )
     n_in = u.shape[2]
     exc = np.arange(n_exp) if excited is None else np.asarray(excited, dtype=int)
     if exc.shape != (n_exp,) or sorted(exc.tolist()) != list(range(n_in)):
@@ -547,20 +579,66 @@ def _check_inputs(
     return d, u, y, np.argsort(exc)
 
 
+def _check_values(
+    lo: np.ndarray, hi: np.ndarray, finite: np.ndarray, n_in: int, label: str
+) -> None:
+    """Refuse NaN/Inf and constant channels, from each channel's range.
+
+    ``lo``, ``hi``, ``finite``: (n_exp, C) minimum, maximum and finiteness of every
+    channel (0 the excitation, then n_in inputs, then the outputs) over the whole record:
+    computed by the Welch accumulator while it reads the segments, so the checks cost no
+    pass of their own.
+    """
+    where = f"{label}: " if label else ""
+    groups = (("excitation", slice(0, 1)), ("input", slice(1, 1 + n_in)),
+              ("output", slice(1 + n_in, None)))
+    for name, sel in groups:
+        if not np.all(finite[:, sel]):
+            raise FrfidError(f"{where}{name}: expected finite samples, found NaN or Inf")
+    if np.any(lo[:, 0] == hi[:, 0]):
+        raise FrfidError(f"{where}excitation: zero variance (expected a varying signal)")
+    for name, sel in groups[1:]:
+        flat = np.nonzero(np.all(lo[:, sel] == hi[:, sel], axis=0))[0]
+        if flat.size:
+            raise FrfidError(
+                f"{where}{name} channel {int(flat[0])}: zero variance in every experiment "
+                "(expected a signal that responds to the excitation)"
+            )
+
+
+def _numpy_ranges(d: np.ndarray, u: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, ...]:
+    """(lo, hi, finite) of every channel, (n_exp, C), by numpy reductions."""
+    x = _stack(d, u, y)
+    lo, hi = x.min(axis=-1), x.max(axis=-1)
+    return lo, hi, np.isfinite(lo) & np.isfinite(hi)
+
+
 def _stack(d: np.ndarray, u: np.ndarray, y: np.ndarray) -> np.ndarray:
     """(n_exp, 1 + n_in + n_out, N): channel 0 is d, then u, then y."""
     return np.concatenate([d[:, None, :], u.transpose(0, 2, 1), y.transpose(0, 2, 1)], axis=1)
 
 
-def _welch_estimate(d, u, y, fs_hz, order, settings):
-    n_in, n_out = u.shape[2], y.shape[2]
-    freq, G, _, n_eff = cross_spectra(_stack(d, u, y), fs_hz, settings)
-    keep = slice(settings.first_line, None)  # DC and the lines in its main lobe
-    freq, G = freq[keep], G[..., keep]
-    powered = np.all(G[:, 0, 0].real > 0, axis=0)  # lines with excitation power at all
-    if not np.all(powered):
-        freq, G = freq[powered], G[..., powered]
-    G = G[order]  # experiment j now excites input j
+def welch_from_spectra(
+    freq: np.ndarray,
+    G: np.ndarray,
+    n_eff: float,
+    n_in: int,
+    n_out: int,
+    order: np.ndarray,
+    settings: SpectralSettings,
+) -> tuple[np.ndarray, ...]:
+    """H, S, PS, coherence and var(H) from the spectral matrices of (d, u, y).
+
+    ``G`` (n_exp, 1 + n_in + n_out, same, F) from :func:`cross_spectra` (channel 0 the
+    excitation), ``order`` the experiment exciting each input; returns
+    ``(freq, S, PS, coh, H, var, S_inv)`` on the lines from ``settings.first_line`` with
+    excitation power.
+    """
+    k0 = settings.first_line  # DC and the lines in its main lobe are left out
+    powered = np.all(G[:, 0, 0, k0:].real > 0, axis=0)  # lines with excitation power at all
+    lines = slice(k0, None) if np.all(powered) else k0 + np.nonzero(powered)[0]
+    freq = freq[lines]
+    G = G[order][..., lines]  # experiment j now excites input j (one copy)
     iu = slice(1, 1 + n_in)
     iy = slice(1 + n_in, 1 + n_in + n_out)
     Gdd = G[:, 0, 0].real  # (n_in, F)
@@ -568,7 +646,8 @@ def _welch_estimate(d, u, y, fs_hz, order, settings):
     Gyd = G[:, iy, 0]  # (exp, n_out, F)
     S = (Gud / Gdd[:, None]).transpose(1, 0, 2)
     PS = (Gyd / Gdd[:, None]).transpose(1, 0, 2)
-    H = _solve_right(PS, S)
+    Sinv = _inverse(S)  # (n_in, n_in, F)
+    H = np.einsum("iaf,ajf->ijf", PS, Sinv)  # PS S^-1
     Gyy = np.einsum("eiif->eif", G[:, iy, iy]).real  # (exp, n_out, F)
     with np.errstate(divide="ignore", invalid="ignore"):
         coh = np.abs(Gyd) ** 2 / (Gdd[:, None] * Gyy)
@@ -577,11 +656,21 @@ def _welch_estimate(d, u, y, fs_hz, order, settings):
     Guu = G[:, iu, iu]  # (exp, n_in, n_in, F)
     Guy = G[:, iu, iy]  # (exp, n_in, n_out, F): E[u_a y_i^*]
     cross = np.einsum("iaf,eaif->eif", H, Guy).real
-    quad = np.einsum("iaf,eabf,ibf->eif", H, Guu, np.conj(H)).real
+    quad = np.einsum("iaf,eabf,ibf->eif", H, Guu, np.conj(H), optimize=True).real
     Gvv = np.maximum(Gyy - 2 * cross + quad, 0.0)  # (exp, n_out, F)
-    Sinv = np.linalg.inv(S.transpose(2, 0, 1)).transpose(1, 2, 0)  # (n_in, n_in, F)
     var = np.einsum("kif,kjf->ijf", Gvv / (Gdd[:, None] * n_eff), np.abs(Sinv) ** 2)
-    return freq, S, PS, coh, H, var
+    return freq, S, PS, coh, H, var, Sinv
+
+
+def _inverse(S: np.ndarray) -> np.ndarray:
+    """S^-1 per line, (n, n, F); a singular S is a one-line error."""
+    try:
+        return np.linalg.inv(S.transpose(2, 0, 1)).transpose(1, 2, 0)
+    except np.linalg.LinAlgError:
+        raise FrfidError(
+            "input sensitivity S = u/d is singular on some line: the inputs do not respond "
+            "independently to the excitations (one experiment per input is needed)"
+        ) from None
 
 
 def _multisine_estimate(d, u, y, fs_hz, order, info: MultisineInfo, label: str):

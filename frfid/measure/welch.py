@@ -1,0 +1,360 @@
+"""Welch cross-spectral matrices in one pass over the samples, chunk by chunk.
+
+:class:`WelchAccumulator` is fed consecutive chunks of a record (any chunk length; the
+samples a segment needs from the previous chunk are carried over) and accumulates, per
+experiment and line, the sum over segments of ``X X^H`` (X: the windowed, detrended
+segment's ``rfft`` of every channel). The result equals feeding the whole record at
+once (to rounding) and ``scipy.signal.csd`` for every pair of channels, with scipy's
+density scaling.
+
+Per chunk the work is the physical minimum plus a small constant: each segment is read
+once by a compiled kernel that removes its mean or least-squares line and windows it into
+a buffer (one pass over the segment; the detrend needs a second pass over the same
+segment, which is in the L2 cache), one batched ``scipy.fft.rfft`` of the buffer, and a
+compiled kernel that adds ``X_a X_b^*`` for every channel pair ``a <= b`` into the
+accumulator, blocked over lines (each block's spectra split into real and imaginary
+planes, which vectorise, and summed over the segments in a local accumulator). How many
+segments go into one ``rfft`` call is chosen from the size of the L2 cache (read from
+``/sys``), so it does not collapse when there are more channels or experiments; memory is
+bounded by that buffer and the accumulator, whatever the record length.
+
+The two kernels are hand-written with numba because neither numpy nor scipy has a fused
+"segment, detrend, window" step or a batched Hermitian outer-product sum over a stack of
+spectra (``numpy.matmul`` on (F, C, K) stacks spends most of its time in per-matrix
+overhead for C of a few channels). ``FRFID_NO_NUMBA=1`` runs the same functions in the
+interpreter (same numbers, much slower).
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable
+from functools import lru_cache
+
+import numpy as np
+from scipy import fft as sp_fft
+
+__all__ = ["WelchAccumulator", "fft_workers", "segment_batch"]
+
+DEFAULT_L2_BYTES = 1 << 20  # when /sys does not say
+FFT_BUFFER_L2_MULTIPLE = 8  # samples per rfft call: this many L2 caches of float64
+
+
+@lru_cache(maxsize=1)
+def _l2_cache_bytes() -> int:
+    """Size of the (first) unified level-2 cache, bytes (Linux /sys; else 1 MiB)."""
+    base = "/sys/devices/system/cpu/cpu0/cache"
+    try:
+        for name in sorted(os.listdir(base)):
+            with open(os.path.join(base, name, "level")) as fh:
+                if fh.read().strip() != "2":
+                    continue
+            with open(os.path.join(base, name, "size")) as fh:
+                text = fh.read().strip().upper()
+            mult = {"K": 1 << 10, "M": 1 << 20}.get(text[-1:], 1)
+            return int(text.rstrip("KM")) * mult
+    except (OSError, ValueError):
+        pass
+    return DEFAULT_L2_BYTES
+
+
+def segment_batch(n_channels: int, nperseg: int) -> int:
+    """Segments of all ``n_channels`` transformed per ``rfft`` call (at least 1).
+
+    The buffer holds ``FFT_BUFFER_L2_MULTIPLE`` L2 caches of float64 samples: large enough
+    that the per-call overhead is negligible, small enough that the allocator reuses the
+    block and the products kernel finds the spectra still in the last-level cache.
+
+    Examples
+    --------
+    >>> segment_batch(7, 16384) >= 1
+    True
+    """
+    budget = FFT_BUFFER_L2_MULTIPLE * _l2_cache_bytes() // 8
+    return max(1, budget // max(1, n_channels * nperseg))
+
+
+def fft_workers() -> int:
+    """Threads for ``scipy.fft`` (``FRFID_FFT_WORKERS``, default: every core)."""
+    value = os.environ.get("FRFID_FFT_WORKERS", "")
+    if value.strip().isdigit() and int(value) > 0:
+        return int(value)
+    return os.cpu_count() or 1
+
+
+# --------------------------------------------------------------------------- kernels
+
+
+def _window_segments(src, starts, win, tc, detrend, out, ch0, lo, hi, bad):  # pragma: no cover
+    """Detrend and window segments of ``src`` into ``out``; track each channel's range.
+
+    src (L, c) float64 (samples x channels, any strides); starts (K,) int64 segment starts;
+    win, tc (M,) window and centred time ``n - (M - 1) / 2``; detrend 0 none, 1 mean,
+    2 least-squares line; out (C, K, M): channel ``ch0 + j`` of segment k gets the result.
+    lo, hi, bad (C,): running minimum, maximum and sum of ``v - v`` (NaN once a sample is
+    NaN or infinite) of each channel's samples, for the input checks at no extra pass.
+    Each segment is copied (the one strided read), then detrended and windowed in place
+    while it is in cache.
+    """
+    m = win.shape[0]
+    tcc = 0.0
+    for n in range(m):
+        tcc += tc[n] * tc[n]
+    for k in range(starts.shape[0]):
+        s = starts[k]
+        for j in range(src.shape[1]):
+            row = out[ch0 + j, k]
+            vmin = lo[ch0 + j]
+            vmax = hi[ch0 + j]
+            nan = 0.0
+            for n in range(m):
+                v = src[s + n, j]
+                row[n] = v
+                vmin = min(vmin, v)
+                vmax = max(vmax, v)
+                nan += v - v
+            lo[ch0 + j] = vmin
+            hi[ch0 + j] = vmax
+            bad[ch0 + j] += nan
+            mean = 0.0
+            slope = 0.0
+            if detrend > 0:
+                s0 = 0.0
+                s1 = 0.0
+                for n in range(m):
+                    s0 += row[n]
+                    s1 += tc[n] * row[n]
+                mean = s0 / m
+                if detrend == 2:
+                    slope = s1 / tcc
+            for n in range(m):
+                row[n] = (row[n] - mean - slope * tc[n]) * win[n]
+
+
+def _add_products(X, G, pa, pb, block):  # pragma: no cover - both paths
+    """``G[a, b, f] += sum_k X[a, k, f] conj(X[b, k, f])`` for the pairs ``(pa[p], pb[p])``.
+
+    X (C, K, F) complex128, G (C, C, F) complex128, pa/pb (P,) int64. Lines go in blocks
+    of ``block``: the block's spectra are split into real and imaginary planes (which
+    vectorise) and each pair's sum over the segments is formed in a small local
+    accumulator before it is added to G.
+    """
+    n_ch, n_seg, n_f = X.shape
+    xr = np.empty((n_ch, n_seg, block))
+    xi = np.empty((n_ch, n_seg, block))
+    gr = np.empty(block)
+    gi = np.empty(block)
+    for f0 in range(0, n_f, block):
+        nb = min(n_f, f0 + block) - f0
+        for a in range(n_ch):
+            for k in range(n_seg):
+                for j in range(nb):
+                    v = X[a, k, f0 + j]
+                    xr[a, k, j] = v.real
+                    xi[a, k, j] = v.imag
+        for p in range(pa.shape[0]):
+            a = pa[p]
+            b = pb[p]
+            for j in range(nb):
+                gr[j] = 0.0
+                gi[j] = 0.0
+            for k in range(n_seg):
+                for j in range(nb):
+                    gr[j] += xr[a, k, j] * xr[b, k, j] + xi[a, k, j] * xi[b, k, j]
+                    gi[j] += xi[a, k, j] * xr[b, k, j] - xr[a, k, j] * xi[b, k, j]
+            for j in range(nb):
+                G[a, b, f0 + j] += complex(gr[j], gi[j])
+
+
+_JIT: dict[str, Callable] = {}
+
+
+def _kernels(use_numba: bool) -> tuple[Callable, Callable]:
+    """The two kernels, compiled (cached on disk by numba) or interpreted."""
+    if not use_numba:
+        return _window_segments, _add_products
+    if not _JIT:
+        import numba
+
+        # Explicit signatures: one compilation each ('A' layout: the caller's record may be
+        # strided); 'contract' lets LLVM fuse multiply-adds (rounding differs by ~1e-16).
+        opts = {"cache": True, "nogil": True, "fastmath": {"contract"}}
+        _JIT["window"] = numba.njit(
+            "void(float64[:, :], int64[::1], float64[::1], float64[::1], int64,"
+            " float64[:, :, ::1], int64, float64[::1], float64[::1], float64[::1])",
+            **opts,
+        )(_window_segments)
+        _JIT["products"] = numba.njit(
+            "void(complex128[:, :, ::1], complex128[:, :, ::1], int64[::1], int64[::1], int64)",
+            **opts,
+        )(_add_products)
+    return _JIT["window"], _JIT["products"]
+
+
+PRODUCT_LINE_BLOCK = 256  # lines per block in _add_products (the planes stay in L2)
+
+
+class WelchAccumulator:
+    """Welch sums of ``X X^H`` over segments, fed chunk by chunk.
+
+    Parameters
+    ----------
+    n_exp : int
+        Experiments (independent records, each with the same channels).
+    n_channels : int
+        Channels C per experiment.
+    window : ndarray, shape (M,)
+        The window (its length is the segment length).
+    step : int
+        Hop between segment starts, samples.
+    detrend : {"none", "constant", "linear"}
+    use_numba : bool
+        Compiled kernels (also off with ``FRFID_NO_NUMBA=1``).
+    pairs : ndarray of bool, shape (C, C), optional
+        The channel pairs ``(a, b)`` wanted (either triangle; default all): the others are
+        not computed and are NaN in :meth:`density`.
+
+    Examples
+    --------
+    >>> from scipy import signal
+    >>> rng = np.random.default_rng(0)
+    >>> x = rng.standard_normal((1, 2, 3000))
+    >>> acc = WelchAccumulator(1, 2, signal.get_window("hann", 256), 128, "constant")
+    >>> for k in range(0, 3000, 700):
+    ...     acc.feed([x[:, :, k:k + 700].transpose(0, 2, 1)])
+    >>> _, g = signal.csd(x[0, 1], x[0, 0], 1.0, "hann", 256, 128)
+    >>> bool(np.allclose(acc.density(1.0)[0, 0, 1], g, rtol=1e-12, atol=0))
+    True
+    """
+
+    def __init__(
+        self,
+        n_exp: int,
+        n_channels: int,
+        window: np.ndarray,
+        step: int,
+        detrend: str = "linear",
+        use_numba: bool = True,
+        pairs: np.ndarray | None = None,
+    ) -> None:
+        from frfid.measure.rig import numba_enabled
+
+        self.window = np.ascontiguousarray(window, dtype=float)
+        self.nperseg = m = self.window.size
+        self.step = int(step)
+        self.n_exp, self.n_channels = int(n_exp), int(n_channels)
+        self._detrend = {"none": 0, "constant": 1, "linear": 2}[detrend]
+        self._tc = np.arange(m) - (m - 1) / 2.0
+        self._window_kernel, self._product_kernel = _kernels(numba_enabled(use_numba))
+        self.n_f = m // 2 + 1
+        self.sums = np.zeros((self.n_exp, self.n_channels, self.n_channels, self.n_f), complex)
+        self.n_segments = 0
+        self.n_samples = 0  # samples fed so far (per experiment and channel)
+        self._carry = np.zeros((self.n_exp, 0, self.n_channels))  # samples not yet used
+        # per experiment and channel: range of the samples seen, NaN if one was not finite
+        self.minimum = np.full((self.n_exp, self.n_channels), np.inf)
+        self.maximum = np.full((self.n_exp, self.n_channels), -np.inf)
+        self._bad = np.zeros((self.n_exp, self.n_channels))
+        wanted = np.ones((n_channels, n_channels), bool) if pairs is None else np.asarray(pairs)
+        wanted = np.triu(wanted | wanted.T)
+        self.pairs = wanted
+        pa, pb = np.nonzero(wanted)
+        self._pa = np.ascontiguousarray(pa, dtype=np.int64)
+        self._pb = np.ascontiguousarray(pb, dtype=np.int64)
+        self._batch = segment_batch(self.n_channels, m)
+        self._workers = fft_workers()
+
+    def feed(self, blocks: list[np.ndarray]) -> None:
+        """Add the next chunk of samples.
+
+        Parameters
+        ----------
+        blocks : list of ndarray, each (n_exp, L, c_i)
+            The chunk's channels in groups (e.g. d[:, :, None], u, y), the same L for all,
+            ``sum c_i == n_channels``; any strides and float dtype.
+        """
+        blocks = [np.asarray(b, dtype=np.float64) for b in blocks]  # no copy if float64
+        length = blocks[0].shape[1]
+        if length == 0:
+            return
+        m, step = self.nperseg, self.step
+        lc = self._carry.shape[1]
+        # segments starting in the carried samples: from a small joined copy
+        if lc:
+            head = min(length, m)
+            joined = np.concatenate(
+                [self._carry, np.concatenate([b[:, :head] for b in blocks], axis=2)], axis=1
+            )
+            n_join = (joined.shape[1] - m) // step + 1 if joined.shape[1] >= m else 0
+            n_join = min(n_join, (lc - 1) // step + 1)
+            if n_join > 0:
+                self._process([joined], np.arange(n_join) * step)
+            first = n_join * step - lc  # next segment start, relative to this chunk
+        else:
+            first = 0
+        if first >= 0 and first + m <= length:
+            n_seg = (length - first - m) // step + 1
+            self._process(list(blocks), first + np.arange(n_seg) * step)
+            first += n_seg * step
+        # carry every sample from the next segment's start on
+        start = lc + first  # in the joined (carry + chunk) coordinates
+        if start < lc:
+            tail = np.concatenate(
+                [self._carry[:, start:], np.concatenate(blocks, axis=2)], axis=1
+            )
+        else:
+            tail = np.concatenate([b[:, start - lc :] for b in blocks], axis=2)
+        self._carry = np.array(tail, dtype=float)  # a copy: never a view of the caller's data
+        self.n_samples += length
+
+    def ranges(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(minimum, maximum, finite)`` per experiment and channel, (n_exp, C) each, over
+        every sample fed so far (those no segment uses included)."""
+        lo, hi, bad = self.minimum.copy(), self.maximum.copy(), self._bad.copy()
+        if self._carry.shape[1]:  # samples waiting for a segment: checked here
+            tail = self._carry
+            lo = np.minimum(lo, tail.min(axis=1))
+            hi = np.maximum(hi, tail.max(axis=1))
+            with np.errstate(invalid="ignore"):
+                bad = bad + np.sum(tail - tail, axis=1)
+        finite = np.isfinite(bad) & np.isfinite(lo) & np.isfinite(hi)
+        return lo, hi, finite
+
+    def _process(self, blocks: list[np.ndarray], starts: np.ndarray) -> None:
+        """Window, transform and accumulate the segments at ``starts`` of ``blocks``."""
+        m = self.nperseg
+        for e in range(self.n_exp):
+            for k0 in range(0, starts.size, self._batch):
+                st = np.ascontiguousarray(starts[k0 : k0 + self._batch], dtype=np.int64)
+                buf = np.empty((self.n_channels, st.size, m))
+                ch = 0
+                for b in blocks:
+                    src = b[e]
+                    self._window_kernel(
+                        src, st, self.window, self._tc, self._detrend, buf, ch,
+                        self.minimum[e], self.maximum[e], self._bad[e],
+                    )
+                    ch += src.shape[1]
+                X = sp_fft.rfft(buf, axis=-1, workers=self._workers, overwrite_x=True)
+                self._product_kernel(X, self.sums[e], self._pa, self._pb, PRODUCT_LINE_BLOCK)
+                self.n_segments += st.size if e == 0 else 0
+
+    def density(self, fs_hz: float) -> np.ndarray:
+        """One-sided cross-spectral densities ``G[e, a, b, f]`` (scipy's csd of b, a).
+
+        Units channel_a * channel_b / Hz; ``2 / (fs sum w^2 K)`` times the sums, halved at
+        DC and (even M) Nyquist; the lower triangle is the conjugate of the upper one.
+        """
+        if self.n_segments == 0:
+            raise ValueError("no complete segment fed")
+        G = self.sums.copy()
+        G[:, ~(self.pairs | self.pairs.T)] = np.nan
+        iu = np.tril_indices(self.n_channels, -1)
+        G[:, iu[0], iu[1]] = np.conj(G[:, iu[1], iu[0]])
+        scale = np.full(
+            self.n_f, 2.0 / (fs_hz * float(np.sum(self.window**2)) * self.n_segments)
+        )
+        scale[0] /= 2
+        if self.nperseg % 2 == 0:
+            scale[-1] /= 2
+        return G * scale
