@@ -53,7 +53,10 @@ __all__ = [
     "numba_enabled",
     "sampled_true_frf",
     "simulate_rig",
+    "simulate_rig_streamed",
 ]
+
+STREAM_CHUNK_SAMPLES = 2**19  # samples per chunk of a streamed rig run (131 s at 4 kHz)
 
 
 @dataclass
@@ -106,6 +109,7 @@ class Experiments:
     controllers: list[tuple[np.ndarray, np.ndarray]] = field(default_factory=list)
     seed: int | None = None
     imperfections: bool = True
+    length: int | None = None  # record length when the samples were streamed, not kept
 
     @property
     def n_experiments(self) -> int:
@@ -115,7 +119,7 @@ class Experiments:
     @property
     def n_samples(self) -> int:
         """Samples per experiment N."""
-        return self.d.shape[1]
+        return self.d.shape[1] if self.length is None else self.length
 
     @property
     def duration_s(self) -> float:
@@ -256,7 +260,8 @@ def simulate_rig(
         Seed of :func:`numpy.random.default_rng`; experiment k draws its excitation, then
         its sensor noise, from the k-th ``SeedSequence(seed).spawn`` child.
     progress : callable, optional
-        ``progress(fraction)`` after each experiment, fraction in (0, 1].
+        ``progress(fraction)`` after each experiment (each chunk when streamed),
+        fraction in (0, 1].
     use_numba : bool
         Use the compiled kernel (also disabled by ``FRFID_NO_NUMBA=1``).
     excited : sequence of int, optional
@@ -279,6 +284,67 @@ def simulate_rig(
     """
     _check_fs(fs_hz)
     n = robot.n_joints
+    exc, n_samples, per = _check_run(robot, spec, fs_hz, duration_s, excited)
+    d = np.empty((len(exc), n_samples))
+    u = np.empty((len(exc), n_samples, n))
+    y = np.empty((len(exc), n_samples, n))
+
+    def keep(k: int, start: int, dk: np.ndarray, uk: np.ndarray, yk: np.ndarray) -> None:
+        d[k, start : start + dk.shape[0]] = dk  # u and y were written in place
+
+    exp = _run(robot, spec, fs_hz, n_samples, per, seed, exc, imperfections, keep,
+               n_samples, progress, use_numba, out=(u, y))
+    exp.d, exp.u, exp.y = d, u, y
+    exp.t = np.arange(n_samples) / fs_hz
+    return exp
+
+
+def simulate_rig_streamed(
+    robot: Robot,
+    spec: ExcitationSpec,
+    fs_hz: float = 4000.0,
+    duration_s: float = 100.0,
+    seed: int | None = 0,
+    *,
+    sink: Callable[[int, int, np.ndarray, np.ndarray, np.ndarray], None],
+    chunk_samples: int = STREAM_CHUNK_SAMPLES,
+    progress: Callable[[float], None] | None = None,
+    use_numba: bool = True,
+    excited: Sequence[int] | None = None,
+    imperfections: bool = True,
+) -> Experiments:
+    """:func:`simulate_rig`, delivering the record chunk by chunk instead of keeping it.
+
+    ``sink(k, start, d, u, y)`` receives experiment k's samples ``start .. start + L``
+    (``d`` (L,), ``u`` and ``y`` (L, n); the buffers are reused after the call returns);
+    the rig's state (plant, controllers, random streams) carries over from chunk to chunk,
+    so the samples equal :func:`simulate_rig`'s. Memory: one experiment's excitation
+    (8 bytes a sample) and a few chunk buffers, whatever the duration.
+
+    Returns
+    -------
+    Experiments
+        Everything but the samples: ``d``, ``u``, ``y`` and ``t`` are empty and
+        :attr:`Experiments.n_samples` is the record length.
+    """
+    _check_fs(fs_hz)
+    n = robot.n_joints
+    exc, n_samples, per = _check_run(robot, spec, fs_hz, duration_s, excited)
+    exp = _run(robot, spec, fs_hz, n_samples, per, seed, exc, imperfections, sink,
+               max(1, int(chunk_samples)), progress, use_numba)
+    exp.d, exp.u, exp.y = np.empty((len(exc), 0)), np.empty((len(exc), 0, n)), np.empty(
+        (len(exc), 0, n))
+    exp.t = np.empty(0)
+    exp.length = n_samples
+    return exp
+
+
+def _check_run(
+    robot: Robot, spec: ExcitationSpec, fs_hz: float, duration_s: float,
+    excited: Sequence[int] | None,
+) -> tuple[tuple[int, ...], int, int | None]:
+    """Validated excited joints, record length (samples) and multisine period (or None)."""
+    n = robot.n_joints
     exc = tuple(range(n)) if excited is None else tuple(int(k) for k in excited)
     if not exc or any(k < 0 or k >= n for k in exc):
         raise FrfidError(f"excited: expected joints in 0..{n - 1}, got {list(exc)}")
@@ -297,36 +363,63 @@ def simulate_rig(
         n_samples = n_per * per
     if n_samples < 16:
         raise FrfidError(f"duration: {duration_s} s at {fs_hz} Hz is fewer than 16 samples")
+    return exc, n_samples, per
 
+
+def _run(
+    robot: Robot, spec: ExcitationSpec, fs_hz: float, n_samples: int, per: int | None,
+    seed: int | None, exc: tuple[int, ...], imperfections: bool,
+    sink: Callable[[int, int, np.ndarray, np.ndarray, np.ndarray], None],
+    chunk: int, progress: Callable[[float], None] | None, use_numba: bool,
+    out: tuple[np.ndarray, np.ndarray] | None = None,
+) -> Experiments:
+    """Run the experiments, ``chunk`` samples at a time, handing each chunk to ``sink``
+    (``out``: (u, y) arrays of the whole record that the kernel fills in place)."""
+    n = robot.n_joints
     model = _build_model(robot, fs_hz, imperfections)
     kernel = _kernel(numba_enabled(use_numba))
     children = np.random.SeedSequence(seed).spawn(len(exc))
-    d = np.empty((len(exc), n_samples))
-    u = np.empty((len(exc), n_samples, n))
-    y = np.empty((len(exc), n_samples, n))
     rms_used = []
     lines = bins = None
     noise_std = np.array([j.noise_std_rad for j in robot.joints]) if imperfections else None
+    m, r = model[0].shape[1], model[6].shape[1]
+    chunk = min(chunk, n_samples)
+    if out is None:
+        u_buf, y_buf = np.empty((chunk, n)), np.empty((chunk, n))
+    n_chunks = -(-n_samples // chunk)
     for k, joint in enumerate(exc):
         rng = np.random.default_rng(children[k])
         rms = spec.rms_nm if spec.rms_nm is not None else robot.joints[joint].excitation_rms_nm
         ex = make_excitation(spec, n_samples, fs_hz, rms, rng)
-        d[k] = ex.signal
+        dk = ex.signal
         lines, bins = ex.lines_hz, ex.bins
         rms_used.append(float(rms))
-        if noise_std is not None:
-            noise = rng.standard_normal((n_samples, n)) * noise_std
-        else:
-            noise = np.zeros((n_samples, n))
-        kernel(*model, d[k], joint, noise, u[k], y[k])
-        if progress is not None:
-            progress((k + 1) / len(exc))
+        x, z = np.zeros((n, m)), np.zeros((n, r))
+        for c in range(n_chunks):
+            start = c * chunk
+            stop = min(n_samples, start + chunk)
+            length = stop - start
+            # the noise is drawn chunk by chunk from the same stream: the same samples
+            # as one draw of the whole record
+            if noise_std is not None:
+                noise = rng.standard_normal((length, n)) * noise_std
+            else:
+                noise = np.zeros((length, n))
+            if out is None:
+                uk, yk = u_buf[:length], y_buf[:length]
+            else:
+                uk, yk = out[0][k, start:stop], out[1][k, start:stop]
+            kernel(*model, dk[start:stop], joint, noise, uk, yk, x, z)
+            sink(k, start, dk[start:stop], uk, yk)
+            if progress is not None:
+                progress((k * n_chunks + c + 1) / (len(exc) * n_chunks))
+        del dk, ex
     return Experiments(
         fs_hz=float(fs_hz),
-        t=np.arange(n_samples) / fs_hz,
-        d=d,
-        u=u,
-        y=y,
+        t=np.empty(0),
+        d=np.empty((len(exc), 0)),
+        u=np.empty((len(exc), 0, n)),
+        y=np.empty((len(exc), 0, n)),
         excited=exc,
         excitation=spec,
         rms_nm=tuple(rms_used),
@@ -391,19 +484,20 @@ def _build_model(robot: Robot, fs_hz: float, imperfections: bool) -> tuple:
 
 def _closed_loop(
     pa, pb, pcy, pcv, nx, M, ka, kb, kc, kd, nz, coulomb, v0, sat, quant, d, excited, noise,
-    u_out, y_out,
+    u_out, y_out, x, z,
 ):  # pragma: no cover - exercised through both paths in tests
-    """One experiment of the sampled loop (see the module docstring); fills u_out, y_out.
+    """A stretch of one experiment of the sampled loop (see the module docstring); fills
+    u_out, y_out and advances the plant and controller states x, z in place (so that a
+    record simulated in chunks equals the one-shot run).
 
     Shapes: pa (n, m, m), pb/pcy/pcv (n, m), nx (n,), M (n, n), ka (n, r, r), kb/kc (n, r),
-    kd/nz (n,), coulomb/sat/quant (n,), d (N,), noise (N, n), u_out/y_out (N, n).
+    kd/nz (n,), coulomb/sat/quant (n,), d (N,), noise (N, n), u_out/y_out (N, n),
+    x (n, m), z (n, r).
     """
     n = pa.shape[0]
     m = pa.shape[1]
     r = ka.shape[1]
-    x = np.zeros((n, m))
     xn = np.zeros(m)
-    z = np.zeros((n, r))
     zn = np.zeros(r)
     ym = np.zeros(n)
     vel = np.zeros(n)
@@ -463,6 +557,10 @@ def _kernel(use_numba: bool) -> Callable:
         return _closed_loop
     if not _JITTED:
         import numba
+
+        from frfid.jitcache import register
+
+        register()  # the kernels cached per frfid source, shared by installs
 
         _JITTED.append(numba.njit(cache=True)(_closed_loop))
     return _JITTED[0]

@@ -176,12 +176,19 @@ def _kernels(use_numba: bool) -> tuple[Callable, Callable]:
     if not _JIT:
         import numba
 
+        from frfid.jitcache import register
+
+        register()  # the kernels cached per frfid source, shared by installs
+
         # Explicit signatures: one compilation each ('A' layout: the caller's record may be
         # strided); 'contract' lets LLVM fuse multiply-adds (rounding differs by ~1e-16).
         opts = {"cache": True, "nogil": True, "fastmath": {"contract"}}
+        t = numba.types
+        src = t.Array(t.float64, 2, "A", readonly=True)  # accepts writable arrays too
+        vec = t.float64[::1]
         _JIT["window"] = numba.njit(
-            "void(float64[:, :], int64[::1], float64[::1], float64[::1], int64,"
-            " float64[:, :, ::1], int64, float64[::1], float64[::1], float64[::1])",
+            t.void(src, t.int64[::1], vec, vec, t.int64, t.float64[:, :, ::1], t.int64, vec,
+                   vec, vec),
             **opts,
         )(_window_segments)
         _JIT["products"] = numba.njit(
@@ -306,6 +313,23 @@ class WelchAccumulator:
             tail = np.concatenate([b[:, start - lc :] for b in blocks], axis=2)
         self._carry = np.array(tail, dtype=float)  # a copy: never a view of the caller's data
         self.n_samples += length
+
+    @classmethod
+    def stacked(cls, accs: list[WelchAccumulator]) -> WelchAccumulator:
+        """One accumulator whose experiments are those of ``accs`` (each fed separately,
+        e.g. one experiment after the other), in order; same window, step and pairs."""
+        first = accs[0]
+        for a in accs[1:]:
+            if (a.n_segments != first.n_segments or a.step != first.step
+                    or not np.array_equal(a.window, first.window)
+                    or not np.array_equal(a.pairs, first.pairs)):
+                raise ValueError("stacked: accumulators with different segments")
+        out = cls.__new__(cls)
+        out.__dict__.update(first.__dict__)
+        out.n_exp = sum(a.n_exp for a in accs)
+        for name in ("sums", "minimum", "maximum", "_bad", "_carry"):
+            setattr(out, name, np.concatenate([getattr(a, name) for a in accs], axis=0))
+        return out
 
     def ranges(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``(minimum, maximum, finite)`` per experiment and channel, (n_exp, C) each, over

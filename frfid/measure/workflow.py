@@ -40,8 +40,9 @@ from frfid.measure.importer import (
     excited_band,
     import_record,
 )
-from frfid.measure.rig import sampled_true_frf
+from frfid.measure.rig import Experiments, sampled_true_frf
 from frfid.measure.store import IMPORTED_ROBOT, ControllerRecord, write_measurement
+from frfid.measure.stream import write_streamed_measurement
 from frfid.measure.summary import summarize
 from frfid.robots import Robot, load_robot
 
@@ -234,39 +235,47 @@ def measure_robot_to_file(
         period_samples(spec, fs_hz)  # validates the period against fs before simulating
         lines = multisine_lines(spec, fs_hz) * fs_hz / period_samples(spec, fs_hz)
         band = (float(lines[0]), float(lines[-1]))
-    exp, frf = measure_robot(
-        robot, spec, fs_hz=fs_hz, duration_s=duration_s, seed=seed, settings=spectral,
-        progress=progress,
-    )
-    frf.fs_hz, frf.input_kind = float(fs_hz), COMMAND
-    settings = _settings(method, spectral, exp.n_samples, fs_hz, exp.multisine_info())
-    settings["routes"] = ROUTE_NOTES
-    names = [j.name for j in robot.joints]
-    rows = summarize(frf, band_hz=band, names=names)
-    controllers = [
-        ControllerRecord(np.asarray(j.controller_num), np.asarray(j.controller_den), nd, dd, fs_hz)
-        for j, (nd, dd) in zip(robot.joints, exp.controllers, strict=True)
-    ]
-    path = write_measurement(
-        out,
-        exp,
-        frf,
-        robot_name=robot.name,
-        excitation=spec,
-        settings=settings,
-        robot_text=robot.source_text,
-        controllers=controllers,
-        float32=float32,
-        experiment_attrs={
+    def settings_of(exp: Experiments) -> dict[str, Any]:
+        st = _settings(method, spectral, exp.n_samples, fs_hz, exp.multisine_info())
+        st["routes"] = ROUTE_NOTES
+        return st
+
+    def attrs_of(exp: Experiments) -> dict[str, Any]:
+        return {
             "seed": -1 if seed is None else int(seed),
             "rms_nm": list(exp.rms_nm),
             "source": "simulated rig (frfid.measure.rig)",
             "imperfections": bool(exp.imperfections),
             **_request_attrs(robot, spec, fs_hz, duration_s, seed, spectral),
             "input_kind": COMMAND,  # u is the held controller output (+ d): docs/IMPORT.md
-        },
-        force=force,
-    )
+        }
+
+    if method == "welch":
+        # streamed: samples written and spectra accumulated chunk by chunk (bounded memory)
+        path, exp, frf = write_streamed_measurement(
+            out, robot, spec, fs_hz=fs_hz, duration_s=duration_s, seed=seed,
+            spectral=spectral, settings_attrs=settings_of, experiment_attrs=attrs_of,
+            force=force, progress=progress, float32=float32,
+        )
+    else:
+        exp, frf = measure_robot(
+            robot, spec, fs_hz=fs_hz, duration_s=duration_s, seed=seed, settings=spectral,
+            progress=progress,
+        )
+        controllers = [
+            ControllerRecord(np.asarray(j.controller_num), np.asarray(j.controller_den), nd,
+                             dd, fs_hz)
+            for j, (nd, dd) in zip(robot.joints, exp.controllers, strict=True)
+        ]
+        path = write_measurement(
+            out, exp, frf, robot_name=robot.name, excitation=spec, settings=settings_of(exp),
+            robot_text=robot.source_text, controllers=controllers, float32=float32,
+            experiment_attrs=attrs_of(exp), force=force,
+        )
+    frf.fs_hz, frf.input_kind = float(fs_hz), COMMAND
+    settings = settings_of(exp)
+    names = [j.name for j in robot.joints]
+    rows = summarize(frf, band_hz=band, names=names)
     return MeasureResult(
         path=path,
         title=robot.name,

@@ -90,6 +90,10 @@ def maybe_jit(func=None, *, inline: bool = False):
         return func
     import numba
 
+    from frfid.jitcache import register
+
+    register()  # the kernels cached per frfid source, shared by installs
+
     # nogil: the two environments of a scenario run in parallel threads (frfid.pipeline).
     return numba.njit(
         cache=True, nogil=True, error_model="numpy", inline="always" if inline else "never"

@@ -1,0 +1,108 @@
+"""Where numba caches frfid's compiled kernels: a user cache folder keyed by frfid's source.
+
+numba's default (``cache=True``) writes the machine code into ``__pycache__`` next to each
+source file, so every new install (a new venv, a reinstall into another site-packages)
+starts cold and compiles the rig and simulator kernels again (tens of seconds on a 2-core
+machine). :func:`register` adds a cache locator that puts frfid's kernels into
+
+    ``$FRFID_CACHE_DIR`` or ``$XDG_CACHE_HOME/frfid`` or ``~/.cache/frfid``
+    ``/numba/<digest>/<subpackage>/``
+
+where ``<digest>`` hashes the content of every ``.py`` file of the installed ``frfid``
+package, numba's and Python's versions: any install of the same frfid source finds the
+kernels compiled by another (the first run in a new venv is as fast as a warm one), and
+any edit of any frfid source (the simulator kernel inlines helpers from several modules)
+gets a fresh folder, never a stale kernel. Only the newest :data:`KEEP_DIGESTS` folders
+are kept. ``NUMBA_CACHE_DIR`` still takes precedence (numba's own locator comes first), and
+an unwritable cache folder falls back to numba's default.
+
+numba has no public API for this; the locator follows the documented
+``numba.core.caching._CacheLocator`` interface (written by hand for that reason).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import shutil
+import sys
+from functools import lru_cache
+from pathlib import Path
+
+__all__ = ["KEEP_DIGESTS", "cache_root", "register", "source_digest"]
+
+KEEP_DIGESTS = 3
+_PACKAGE = Path(__file__).resolve().parent
+
+
+def cache_root() -> Path:
+    """The folder holding one sub-folder per frfid source digest."""
+    base = os.environ.get("FRFID_CACHE_DIR") or os.path.join(
+        os.environ.get("XDG_CACHE_HOME") or os.path.join(Path.home(), ".cache"), "frfid"
+    )
+    return Path(base) / "numba"
+
+
+@lru_cache(maxsize=1)
+def source_digest() -> str:
+    """sha256 (16 hex digits) of frfid's ``.py`` sources, numba's and Python's versions."""
+    import numba
+
+    h = hashlib.sha256(f"{numba.__version__} {sys.version}".encode())
+    for path in sorted(_PACKAGE.rglob("*.py")):
+        h.update(str(path.relative_to(_PACKAGE)).encode())
+        h.update(path.read_bytes())
+    return h.hexdigest()[:16]
+
+
+def _prune(root: Path, keep: str) -> None:
+    """Remove all but the newest KEEP_DIGESTS digest folders (never ``keep``)."""
+    try:
+        dirs = sorted((p for p in root.iterdir() if p.is_dir()), key=lambda p: p.stat().st_mtime)
+    except OSError:
+        return
+    for old in dirs[:-KEEP_DIGESTS]:
+        if old.name != keep:
+            shutil.rmtree(old, ignore_errors=True)
+
+
+_REGISTERED: list[type] = []
+
+
+def register() -> None:
+    """Put frfid's numba kernels into the shared user cache (idempotent; call before
+    ``numba.njit(cache=True)`` creates a kernel). ``FRFID_NUMBA_USER_CACHE=0`` turns it
+    off (numba's default ``__pycache__``)."""
+    if _REGISTERED or os.environ.get("FRFID_NUMBA_USER_CACHE", "1") == "0":
+        return
+    from numba.core import caching
+
+    digest = source_digest()
+    root = cache_root()
+
+    class FrfidCacheLocator(caching._SourceFileBackedLocatorMixin, caching._CacheLocator):
+        """frfid's kernels: ``cache_root() / digest / <subpackage>``."""
+
+        def __init__(self, py_func, py_file) -> None:  # noqa: ANN001
+            self._py_file = py_file
+            self._lineno = py_func.__code__.co_firstlineno
+            sub = Path(py_file).resolve().parent.relative_to(_PACKAGE)
+            self._cache_path = str(root / digest / (str(sub).replace(os.sep, "_") or "frfid"))
+
+        def get_cache_path(self) -> str:
+            return self._cache_path
+
+        @classmethod
+        def from_function(cls, py_func, py_file):  # noqa: ANN001, ANN206
+            try:
+                Path(py_file).resolve().relative_to(_PACKAGE)
+            except (ValueError, OSError):
+                return None  # not frfid's: numba's own locators
+            return super().from_function(py_func, py_file)
+
+    classes = caching.CacheImpl._locator_classes
+    # after numba's NUMBA_CACHE_DIR locator, before its in-tree one
+    classes.insert(1 if classes and classes[0] is caching.UserProvidedCacheLocator else 0,
+                   FrfidCacheLocator)
+    _REGISTERED.append(FrfidCacheLocator)
+    _prune(root, digest)

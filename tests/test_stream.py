@@ -1,0 +1,55 @@
+"""Streamed measurement (issue 14 item 12): chunked rig + chunked writes + accumulated
+spectra give the in-memory path's samples and estimate."""
+
+from __future__ import annotations
+
+import h5py
+import numpy as np
+import pytest
+
+from frfid.measure import ExcitationSpec, SpectralSettings, measure_robot
+from frfid.measure.rig import simulate_rig, simulate_rig_streamed
+from frfid.measure.stream import write_streamed_measurement
+from frfid.robots import load_robot
+
+FS = 1000.0
+
+
+def test_rig_chunks_carry_the_state():
+    """The rig run in chunks of any length equals the one-shot run sample for sample."""
+    robot = load_robot("slave")
+    whole = simulate_rig(robot, ExcitationSpec(), FS, 3.0, seed=4)
+    got = {name: np.zeros_like(getattr(whole, name)) for name in ("d", "u", "y")}
+
+    def sink(k, start, d, u, y):
+        stop = start + d.shape[0]
+        got["d"][k, start:stop], got["u"][k, start:stop], got["y"][k, start:stop] = d, u, y
+
+    info = simulate_rig_streamed(robot, ExcitationSpec(), FS, 3.0, seed=4, sink=sink,
+                                 chunk_samples=777)
+    assert info.n_samples == whole.n_samples and info.rms_nm == whole.rms_nm
+    for name in ("d", "u", "y"):
+        np.testing.assert_array_equal(got[name], getattr(whole, name))
+
+
+@pytest.mark.parametrize("chunk", [1500, 2**19])
+def test_streamed_file_equals_the_in_memory_measurement(tmp_path, chunk):
+    robot = load_robot("master")
+    spec, spectral = ExcitationSpec(), SpectralSettings(nperseg=1024)
+    exp, frf = measure_robot(robot, spec, FS, 12.0, seed=2, settings=spectral)
+    path, info, frf_s = write_streamed_measurement(
+        tmp_path / "m.h5", robot, spec, fs_hz=FS, duration_s=12.0, seed=2, spectral=spectral,
+        settings_attrs=lambda e: {"method": "welch"}, experiment_attrs=lambda e: {"seed": 2},
+        chunk_samples=chunk,
+    )
+    with h5py.File(path, "r") as f:
+        for e, k in enumerate(exp.excited):
+            g = f[f"experiment/joint{k + 1}"]
+            np.testing.assert_array_equal(g["d"][()], exp.d[e])
+            np.testing.assert_array_equal(g["u"][()], exp.u[e])
+            np.testing.assert_array_equal(g["y"][()], exp.y[e])
+            np.testing.assert_array_equal(g["t"][()], exp.t)
+        assert f["frf/H"].shape == frf.H.shape
+    for name in ("H", "H_sens", "S", "PS", "coherence", "H_std"):
+        a, b = getattr(frf_s, name), getattr(frf, name)
+        assert np.abs(a - b).max() <= 1e-12 * np.abs(b).max(), name
