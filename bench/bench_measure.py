@@ -4,7 +4,8 @@
    100 s at 4 kHz, noise excitation), warm (the numba kernel compiled and cached first).
    Target: at most 3 s. Baseline: the same kernel run by the interpreter
    (``use_numba=False``) on a shorter record, scaled linearly to the full length.
-2. FRF estimation of 3 experiments x (d + 3 u + 3 y channels) x 400k samples: the
+2. (``--estimator`` only; ``bench_estimate`` has the full comparison with the one-FFT-pass
+   limit) FRF estimation of 3 experiments x (d + 3 u + 3 y channels) x 400k samples: the
    batched estimator (:func:`frfid.measure.estimate_frf`) against calling
    :func:`scipy.signal.csd` for each pair of channels the estimator needs (same window,
    segment length, overlap and detrend). Target: at least 2x. The numbers are checked to
@@ -41,28 +42,6 @@ def best_of(fn, repeat: int = 3) -> tuple[float, object]:
         out = fn()
         best = min(best, time.perf_counter() - t0)
     return best, out
-
-
-def bench_rig(robot_name: str) -> object:
-    robot = load_robot(robot_name)
-    spec = ExcitationSpec()
-    simulate_rig(robot, spec, duration_s=0.1)  # compile (or load the cache)
-    t_fast, exp = best_of(lambda: simulate_rig(robot, spec, 4000.0, 100.0, seed=0), 3)
-    t_slow, _ = best_of(
-        lambda: simulate_rig(robot, spec, 4000.0, SHORT_S, seed=0, use_numba=False), 1
-    )
-    t_slow_full = t_slow * 100.0 / SHORT_S
-    # the excitation (filtering + noise) is in both; the kernel dominates the slow path
-    print(
-        f"rig {robot_name}: 3 x 100 s at 4 kHz (numba, warm): {t_fast:.2f} s "
-        f"= {t_fast / TARGET_RIG_S:.2f} x the {TARGET_RIG_S:g} s target "
-        f"({'OK' if t_fast <= TARGET_RIG_S else 'TOO SLOW'})"
-    )
-    print(
-        f"  interpreted kernel: {t_slow:.2f} s for 3 x {SHORT_S} s, scaled to 3 x 100 s: "
-        f"{t_slow_full:.0f} s; numba speed-up {t_slow_full / t_fast:.0f}x"
-    )
-    return exp
 
 
 def csd_baseline(x: np.ndarray, fs: float, settings: SpectralSettings, pairs) -> np.ndarray:
@@ -149,10 +128,24 @@ def bench_estimator(exp, robot_name: str) -> None:
         )
 
 
-def main() -> None:
-    exp = bench_rig("slave")
-    bench_rig("master")
-    bench_estimator(exp, "slave")
+def main(argv: list[str] | None = None) -> list[dict]:
+    rows: list[dict] = []
+    spec = ExcitationSpec()
+    for name in ("slave", "master"):
+        robot = load_robot(name)
+        simulate_rig(robot, spec, duration_s=0.1)  # compile (or load the cache)
+        t_fast, _ = best_of(lambda r=robot: simulate_rig(r, spec, 4000.0, 100.0, seed=0), 3)
+        t_slow, _ = best_of(lambda r=robot: simulate_rig(
+            r, spec, 4000.0, SHORT_S, seed=0, use_numba=False), 1)
+        t_slow_full = t_slow * 100.0 / SHORT_S
+        print(f"rig {name}: 3 x 100 s at 4 kHz (numba, warm, best of 3): {t_fast:.2f} s; "
+              f"interpreted kernel {t_slow:.2f} s for 3 x {SHORT_S} s, scaled to 3 x 100 s: "
+              f"{t_slow_full:.0f} s (numba {t_slow_full / t_fast:.0f}x)")
+        rows.append({"task": f"rig {name} 3x100 s (warm)", "frfid": t_fast,
+                     "baseline": t_slow_full, "baseline_name": "interpreted"})
+    if "--estimator" in (argv or []):  # the older scipy comparison (slow: see bench_estimate)
+        bench_estimator(simulate_rig(load_robot("slave"), ExcitationSpec(), seed=0), "slave")
+    return rows
 
 
 if __name__ == "__main__":

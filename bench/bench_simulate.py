@@ -80,7 +80,7 @@ def slave_loop_baseline(slave, models, pose: np.ndarray, t: np.ndarray) -> tuple
     return wall, float(np.sqrt(np.mean(err**2)))
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> list[dict]:
     master, slave, models, source = _inputs()
     scenario = load_scenario("report")
     duration = scenario.duration_s
@@ -130,6 +130,17 @@ def main() -> None:
         scenario, master, slave, models, "holonomic", rate_hz=RATE_HZ, duration_s=t_slice))
     print(f"engine without numba ({t_slice:g} s slice, holonomic): {w_py:.3f} s wall, "
           f"{t_slice / w_py:.1f}x real time; numba is {w_py / w_nb:.0f}x faster")
+    # table rows: the issue 15 targets, 1000x real time per environment on one core and
+    # 2000x for both on two threads; the limit is a compiled allocation-free 1 kHz loop of
+    # ~40 states, ~10^4 x real time (the issue's estimate, not measured here)
+    return [
+        {"task": "simulate, per env (1 thread)", "frfid": per_env, "baseline": base_wall,
+         "baseline_name": "python-control", "limit": duration / 1e4,
+         "target_s": duration / 1000},
+        {"task": "simulate, 2 envs (2 threads)", "frfid": w_par, "baseline": 2 * base_wall,
+         "baseline_name": "python-control x2", "limit": 2 * duration / 2e4,
+         "target_s": 2 * duration / 2000},
+    ]
 
 
 if __name__ == "__main__":

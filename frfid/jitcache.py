@@ -8,13 +8,14 @@ machine). :func:`register` adds a cache locator that puts frfid's kernels into
     ``$FRFID_CACHE_DIR`` or ``$XDG_CACHE_HOME/frfid`` or ``~/.cache/frfid``
     ``/numba/<digest>/<subpackage>/``
 
-where ``<digest>`` hashes the content of every ``.py`` file of the installed ``frfid``
-package, numba's and Python's versions: any install of the same frfid source finds the
-kernels compiled by another (the first run in a new venv is as fast as a warm one), and
-any edit of any frfid source (the simulator kernel inlines helpers from several modules)
-gets a fresh folder, never a stale kernel. Only the newest :data:`KEEP_DIGESTS` folders
-are kept. ``NUMBA_CACHE_DIR`` still takes precedence (numba's own locator comes first), and
-an unwritable cache folder falls back to numba's default.
+where ``<digest>`` hashes the content of every ``.py`` file of the subpackages the kernels
+are made of (:data:`KERNEL_PACKAGES`), numba's and Python's versions: any install of the
+same frfid source finds the kernels compiled by another (the first run in a new venv is
+as fast as a warm one), and any edit of those sources (the simulator kernel inlines
+helpers from several modules) gets a fresh folder, never a stale kernel. Only the newest
+:data:`KEEP_DIGESTS` folders are kept. ``NUMBA_CACHE_DIR`` still takes precedence
+(numba's own locator comes first), and an unwritable cache folder falls back to numba's
+default.
 
 numba has no public API for this; the locator follows the documented
 ``numba.core.caching._CacheLocator`` interface (written by hand for that reason).
@@ -29,9 +30,13 @@ import sys
 from functools import lru_cache
 from pathlib import Path
 
-__all__ = ["KEEP_DIGESTS", "cache_root", "register", "source_digest"]
+__all__ = ["KEEP_DIGESTS", "KERNEL_PACKAGES", "cache_root", "register", "source_digest"]
 
 KEEP_DIGESTS = 3
+# The subpackages whose sources the compiled kernels are made of (the simulator kernel
+# inlines helpers from simulate/ and kinematics/; numba itself checks each function's own
+# file, so an edit elsewhere in frfid needs no recompilation).
+KERNEL_PACKAGES = ("measure", "simulate", "kinematics")
 _PACKAGE = Path(__file__).resolve().parent
 
 
@@ -45,11 +50,13 @@ def cache_root() -> Path:
 
 @lru_cache(maxsize=1)
 def source_digest() -> str:
-    """sha256 (16 hex digits) of frfid's ``.py`` sources, numba's and Python's versions."""
+    """sha256 (16 hex digits) of the kernels' ``.py`` sources (:data:`KERNEL_PACKAGES`),
+    numba's and Python's versions."""
     import numba
 
     h = hashlib.sha256(f"{numba.__version__} {sys.version}".encode())
-    for path in sorted(_PACKAGE.rglob("*.py")):
+    files = (p for sub in KERNEL_PACKAGES for p in (_PACKAGE / sub).rglob("*.py"))
+    for path in sorted(files):
         h.update(str(path.relative_to(_PACKAGE)).encode())
         h.update(path.read_bytes())
     return h.hexdigest()[:16]

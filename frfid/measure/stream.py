@@ -156,7 +156,7 @@ def write_streamed_measurement(
         result["exp"], result["frf"] = exp, frf
 
     try:
-        out = write_new_file(path, fill, force=force)
+        out = write_new_file(path, fill, force=force, kind="measurement")
     except OSError as exc:  # unwritable folder, disk full, a file where a folder should be
         raise FrfidError(f"{path}: cannot write ({exc.strerror or exc})") from None
     if progress is not None:
