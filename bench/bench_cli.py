@@ -8,15 +8,17 @@
 - the warm ``frfid pipeline`` (its measurements reused, as a second run finds them;
   fit, tune, simulate, report and the figures); target <= 10 s. Baseline: the first
   (measuring) run.
-- the first run in a new install against a warm run (issue 15 item 3): ``frfid measure``
-  and ``frfid simulate`` with an empty numba cache folder (``FRFID_CACHE_DIR``: what a
-  new venv finds) once it has been filled by another install of the same source, i.e.
-  the second install's first run, against the warm run; target <= 1.5x.
+- the first run in a new install against a warm run (issue 15 item 3), for
+  ``frfid simulate`` and ``frfid pipeline``: with an empty kernel cache folder
+  (``FRFID_CACHE_DIR``), install 1 (this one) runs cold (compiles) and warm; then a copy
+  of the same source in another folder (what a new venv or a reinstall is) runs for the
+  first time; target <= 1.5x the warm run. Left out with ``--quick``.
 """
 
 from __future__ import annotations
 
 import os
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -72,23 +74,50 @@ def main(argv: list[str] | None = None) -> list[dict]:
         rows[-1]["target_s"] = 10.0
 
         if "--quick" not in (argv or []):
-            cache = tmp / "cache"
-            env = {"FRFID_CACHE_DIR": str(cache)}
-            env.pop("NUMBA_CACHE_DIR", None)
-            sim = frfid + ["simulate", "--master", str(tmp / "data" / "master.h5"),
-                           "--slave", str(tmp / "data" / "slave.h5"), "--out",
-                           str(tmp / "sim.h5"), "--no-plot"]
-            for name, cmd in (("measure", measure), ("simulate", sim)):
-                cold = _run(cmd, tmp, env)  # fills the empty cache (compiles)
-                warm_runs = [_run(cmd, tmp, env) for _ in range(2)]
-                w = float(np.median(warm_runs))
-                # a new install of the same source finds this cache: its first run is a
-                # cache load, like warm_runs; the compile-from-nothing run is `cold`.
-                print(f"frfid {name}: empty cache {cold:.1f} s (compiles), then warm "
-                      f"{w:.1f} s: a second install's first run loads the cache "
-                      f"(tests/test_jitcache.py)")
-                rows.append({"task": f"{name}: compile vs warm", "frfid": cold,
-                             "baseline": w, "baseline_name": "warm"})
+            rows += _new_install_rows(tmp, frfid)
+    return rows
+
+
+def _copy_install(dest: Path) -> Path:
+    """frfid, frfid_cli and frfid_data copied to ``dest`` (a second install of the same
+    source in another place, as a new venv has it)."""
+    import frfid
+    import frfid_cli
+    import frfid_data
+
+    for mod in (frfid, frfid_cli, frfid_data):
+        src = Path(mod.__file__).resolve().parent
+        skip = shutil.ignore_patterns("__pycache__", "*.h5")
+        shutil.copytree(src, dest / mod.__name__, ignore=skip)
+    return dest
+
+
+def _new_install_rows(tmp: Path, frfid: list[str]) -> list[dict]:
+    """First run of a second install vs a warm run, with an empty kernel cache to start."""
+    rows = []
+    env = {"FRFID_CACHE_DIR": str(tmp / "cache"), "NUMBA_CACHE_DIR": ""}
+    other = _copy_install(tmp / "install2")
+    other_cmd = [sys.executable, "-c", "import sys; from frfid_cli.app import main; "
+                 "sys.argv[0] = 'frfid'; main()"]
+    env_other = {**env, "PYTHONPATH": str(other)}
+    data = tmp / "data"
+    jobs = {
+        "simulate": ["simulate", "--master", str(data / "master.h5"), "--slave",
+                     str(data / "slave.h5"), "--out", str(tmp / "sim.h5"), "--no-plot"],
+        "pipeline": ["pipeline", "--data", str(data), "--out", str(tmp / "r2.h5"),
+                     "--plot", str(tmp / "plots2")],
+    }
+    for name, args in jobs.items():
+        cold = _run(frfid + args, tmp, env)  # install 1, empty cache: compiles
+        warm = _run(frfid + args, tmp, env)  # install 1 again
+        first = _run(other_cmd + args, tmp, env_other)  # install 2's first run
+        warm2 = _run(frfid + args, tmp, env)
+        w = float(np.median([warm, warm2]))
+        print(f"frfid {name}: empty cache {cold:.1f} s (compiles); warm {w:.1f} s; "
+              f"first run of a second install (same source, other folder) {first:.1f} s "
+              f"= {first / w:.2f}x warm (target <= 1.5x)")
+        rows.append({"task": f"{name}: new install 1st run", "frfid": first, "baseline": w,
+                     "baseline_name": "warm run", "limit": w, "target": 1.5})
     return rows
 
 

@@ -12,8 +12,8 @@ where ``<digest>`` hashes the content of every ``.py`` file of the subpackages t
 are made of (:data:`KERNEL_PACKAGES`), numba's and Python's versions: any install of the
 same frfid source finds the kernels compiled by another (the first run in a new venv is
 as fast as a warm one), and any edit of those sources (the simulator kernel inlines
-helpers from several modules) gets a fresh folder, never a stale kernel. Only the newest
-:data:`KEEP_DIGESTS` folders are kept. ``NUMBA_CACHE_DIR`` still takes precedence
+helpers from several modules) gets a fresh folder, never a stale kernel. Folders unused for
+:data:`STALE_DAYS` days are removed. ``NUMBA_CACHE_DIR`` still takes precedence
 (numba's own locator comes first), and an unwritable cache folder falls back to numba's
 default.
 
@@ -27,12 +27,14 @@ import hashlib
 import os
 import shutil
 import sys
+import time
 from functools import lru_cache
 from pathlib import Path
 
-__all__ = ["KEEP_DIGESTS", "KERNEL_PACKAGES", "cache_root", "register", "source_digest"]
+__all__ = ["STALE_DAYS", "KERNEL_PACKAGES", "cache_root", "register", "source_digest"]
 
-KEEP_DIGESTS = 3
+STALE_DAYS = 14
+STALE_S = STALE_DAYS * 86400.0
 # The subpackages whose sources the compiled kernels are made of (the simulator kernel
 # inlines helpers from simulate/ and kinematics/; numba itself checks each function's own
 # file, so an edit elsewhere in frfid needs no recompilation).
@@ -63,14 +65,17 @@ def source_digest() -> str:
 
 
 def _prune(root: Path, keep: str) -> None:
-    """Remove all but the newest KEEP_DIGESTS digest folders (never ``keep``)."""
+    """Mark ``keep`` as used now and remove digest folders unused for STALE_DAYS days
+    (by age, not by count: several checkouts of different sources share the folder)."""
+    now = time.time()
     try:
-        dirs = sorted((p for p in root.iterdir() if p.is_dir()), key=lambda p: p.stat().st_mtime)
+        (root / keep).mkdir(parents=True, exist_ok=True)
+        os.utime(root / keep, (now, now))
+        for old in root.iterdir():
+            if old.is_dir() and old.name != keep and now - old.stat().st_mtime > STALE_S:
+                shutil.rmtree(old, ignore_errors=True)
     except OSError:
         return
-    for old in dirs[:-KEEP_DIGESTS]:
-        if old.name != keep:
-            shutil.rmtree(old, ignore_errors=True)
 
 
 _REGISTERED: list[type] = []

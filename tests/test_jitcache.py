@@ -54,3 +54,18 @@ def test_a_second_install_loads_the_kernels_from_the_user_cache(tmp_path):
         (installs[1] / "frfid" / "simulate" / "plant.py").read_text() + "\n# edited\n")
     third = _probe(installs[1], cache, tmp_path)
     assert third[1] != first[1] and (int(third[2]), int(third[3])) == (0, 1)
+
+
+def test_prune_removes_only_long_unused_digest_folders(tmp_path):
+    """Other checkouts' folders in use are kept; one unused for weeks goes."""
+    import time
+
+    from frfid.jitcache import STALE_S, _prune
+
+    old, recent = tmp_path / "old", tmp_path / "recent"
+    old.mkdir()
+    recent.mkdir()
+    past = time.time() - STALE_S - 3600
+    os.utime(old, (past, past))
+    _prune(tmp_path, "mine")
+    assert not old.exists() and recent.is_dir() and (tmp_path / "mine").is_dir()
