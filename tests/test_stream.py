@@ -53,3 +53,21 @@ def test_streamed_file_equals_the_in_memory_measurement(tmp_path, chunk):
     for name in ("H", "H_sens", "S", "PS", "coherence", "H_std"):
         a, b = getattr(frf_s, name), getattr(frf, name)
         assert np.abs(a - b).max() <= 1e-12 * np.abs(b).max(), name
+
+
+def test_streamed_float32_storage(tmp_path):
+    """--float32 in the streamed path: raw signals stored as float32, FRF from float64."""
+    robot = load_robot("slave")
+    spec, spectral = ExcitationSpec(), SpectralSettings(nperseg=512)
+    exp, frf = measure_robot(robot, spec, FS, 6.0, seed=1, settings=spectral)
+    path, _, frf_s = write_streamed_measurement(
+        tmp_path / "m.h5", robot, spec, fs_hz=FS, duration_s=6.0, seed=1, spectral=spectral,
+        settings_attrs=lambda e: {}, experiment_attrs=lambda e: {}, chunk_samples=1000,
+        float32=True,
+    )
+    with h5py.File(path, "r") as f:
+        assert f["experiment"].attrs["raw_dtype"] == "float32"
+        u = f["experiment/joint2/u"]
+        assert u.dtype == np.float32
+        np.testing.assert_array_equal(u[()], exp.u[1].astype(np.float32))
+    assert np.abs(frf_s.H - frf.H).max() <= 1e-12 * np.abs(frf.H).max()
