@@ -156,16 +156,17 @@ def headline(rows: list) -> None:
         "limit": lambda: limit_pass(xs),
         "frfid": lambda: estimate_frf(d, u, y, FS, controller_frf=ctrl),
     }, 5)
+    ref: list[np.ndarray] = []
     t.update(interleaved({
-        "scipy": lambda: scipy_csd(xs, pairs),
+        "scipy": lambda: ref.append(scipy_csd(xs, pairs)),
         "numpy": lambda: numpy_straightforward(xs),
         "limit2": lambda: limit_pass(xs),
         "frfid2": lambda: estimate_frf(d, u, y, FS, controller_frf=ctrl),
-    }, 2))
+    }, 1))
     t_f = float(np.median([t["frfid"], t["frfid2"]]))
     t_l = float(np.median([t["limit"], t["limit2"]]))
     _, G, _, _ = cross_spectra(xs, FS, SETTINGS)
-    G_ref = scipy_csd(xs, pairs)
+    G_ref = ref[-1]
     err = max(
         float(np.abs(G[e, a, b] - G_ref[e, a, b]).max() / np.abs(G_ref[e, a, b]).max())
         for e in range(n_exp) for a, b in pairs
