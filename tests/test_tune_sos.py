@@ -276,3 +276,36 @@ def test_improper_chain_for_zoh_or_matched_is_refused():
     for m in ("zoh", "matched"):
         with pytest.raises(FrfidError, match="improper"):
             discretize_chain(Chain((RealZero(3.0),)), RATE, m)
+
+
+def test_tune_json_and_file_carry_the_sections(tmp_path):
+    import json
+
+    from tune_synthetic import make_file
+    from typer.testing import CliRunner
+
+    from frfid.tune.store import read_tunes
+    from frfid_cli.app import app
+
+    path = make_file(tmp_path / "s.h5")
+    res = CliRunner().invoke(app, ["tune", str(path), "--json", "--rate", "800"])
+    assert res.exit_code == 0, res.stderr
+    tunes = read_tunes(path)
+    f = np.logspace(-1, np.log10(399.0), 60)
+    for j in json.loads(res.stdout)["joints"]:
+        s = j["sos"]
+        assert s["rate_hz"] == 800.0 and s["method"] == "tustin" and s["prewarp_hz"] == 4.0
+        sos = np.array(s["sos"])
+        t = tunes[j["joint"]]
+        assert np.array_equal(sos, t["sos"])
+        # the same controller as the stored polynomial C(z) (to that polynomial's rounding)
+        z = np.exp(2j * np.pi * f / 800.0)
+        poly = np.polyval(t["num_d"], z) / np.polyval(t["den_d"], z)
+        assert _rel(sos_freqresp(sos, f, 800.0), poly).max() < 1e-8
+        truth = _warped_truth_at(t["chain"], 4.0, f, 800.0)
+        assert _rel(sos_freqresp(sos, f, 800.0), truth).max() < 1e-12
+
+
+def _warped_truth_at(chain: Chain, prewarp_hz: float, f: np.ndarray, rate: float) -> np.ndarray:
+    k = 2 * np.pi * prewarp_hz / np.tan(np.pi * prewarp_hz / rate)
+    return chain.freqresp(k * np.tan(np.pi * f / rate) / (2 * np.pi))

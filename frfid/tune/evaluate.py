@@ -44,6 +44,7 @@ from frfid.tune.margins import (
     tf_response,
 )
 from frfid.tune.notch import NotchDesign, NotchSettings, design_with_notches
+from frfid.tune.sos import DiscreteController, check_rate, discretize_chain
 
 __all__ = ["JointPlant", "TuneResult", "tune_joint"]
 
@@ -135,6 +136,22 @@ class TuneResult:
         return not self.problems
 
     @property
+    def controller_sos(self) -> DiscreteController:
+        """C(z) as second-order sections: the chain, Tustin at ``rate_hz`` prewarped at fc.
+
+        The same controller as ``controller_d`` (to ~1e-12 relative; the sections do not
+        lose the roots near z = 1 to polynomial expansion).
+        """
+        return discretize_chain(self.design.chain, self.rate_hz, "tustin",
+                                self.design.spec.bandwidth_hz)
+
+    def _sos_dict(self) -> dict | None:
+        try:
+            return self.controller_sos.to_dict()
+        except FrfidError:  # rate too low for the chain: a problem, reported by _judge
+            return None
+
+    @property
     def margins(self) -> LoopMargins:
         """The margins on the data the controller was designed on."""
         m = self.margins_model if self.design.designed_on == "model" else self.margins_frf
@@ -173,6 +190,7 @@ class TuneResult:
                         if self.notch_design is not None else []),
             "flexible_modes": ([m.as_dict() for m in self.notch_design.modes]
                                if self.notch_design is not None else []),
+            "sos": self._sos_dict(),
             "settings": self.design.spec.as_dict(),
             "margins_model": self.margins_model.as_dict() if self.margins_model else None,
             "margins_frf": self.margins_frf.as_dict() if self.margins_frf else None,
@@ -356,6 +374,10 @@ def _judge(r: TuneResult, accept_best: bool) -> None:
     if d.designed_on == "frf" and r.margins_model is not None and r.margins_model.stable is False:
         r.warnings.append(f"{name}: designed on the FRF, the controller does not stabilise "
                           f"the fitted model ({_describe_instability(r.margins_model)})")
+    try:
+        check_rate(d.chain, r.rate_hz)
+    except FrfidError as exc:
+        r.problems.append(f"{name}: {exc}; raise --rate or lower --bandwidth")
     if r.sampled_stable is False:
         r.problems.append(f"{name}: the loop is unstable when the controller is sampled at "
                           f"{r.rate_hz:g} Hz; raise --rate or lower --bandwidth")

@@ -7,7 +7,8 @@ beyond the excited band an FRF is noise, and margins read there would be fiction
 
 Writing: ``/tune/joint<k>`` with datasets ``num``, ``den`` (continuous, descending
 powers of s, s in rad/s), ``num_d``, ``den_d`` (Tustin, descending powers of z) and
-attrs ``dt`` (s), ``params`` (JSON: k in N m/rad; wz, wp, wi, wlp in rad/s),
+``sos`` (the same C(z) as second-order sections, rows [b0, b1, b2, 1, a1, a2]) and
+attrs ``dt`` (s), ``sos_prewarp_hz``, ``params`` (JSON: k in N m/rad; wz, wp, wi, wlp in rad/s),
 ``bandwidth`` (requested crossover, Hz), ``crossover_hz``, ``phase_margin`` (deg),
 ``phase_margin_target`` (deg), ``gain_margins`` (JSON), ``peak_sensitivity_db`` (peak
 |S| = Ms, dB), ``modulus_margin`` (1/Ms, linear), ``closed_loop_bandwidth_hz``,
@@ -186,7 +187,10 @@ def _write_one(g: h5py.Group, r: TuneResult, created: str, version: str) -> None
     num, den = chain.num_den()
     num_d = np.asarray(r.controller_d.num[0][0], dtype=float)
     den_d = np.asarray(r.controller_d.den[0][0], dtype=float)
+    sos = r.controller_sos
     for key, data, units in (
+        ("sos", sos.sos, "second-order sections [b0, b1, b2, 1, a1, a2] (scipy layout), "
+         "Tustin at 1/dt prewarped at attr sos_prewarp_hz"),
         ("num", num, "descending powers of s, s in rad/s; rad -> N m"),
         ("den", den, "descending powers of s, s in rad/s"),
         ("num_d", num_d, "descending powers of z, dt in attr dt"),
@@ -220,6 +224,7 @@ def _write_one(g: h5py.Group, r: TuneResult, created: str, version: str) -> None
                                     "notch": "auto" if r.notch_design is not None else "none"})
     write_json_attr(g, "margins", {"model": s["margins_model"], "frf": s["margins_frf"]})
     write_json_attr(g, "warnings", r.warnings)
+    g.attrs["sos_prewarp_hz"] = float(sos.prewarp_hz)
     g.attrs["chain"] = chain.to_json()
     g.attrs["origin"] = "designed"
     g.attrs["created"] = created
@@ -305,6 +310,8 @@ def read_tunes(path: str | Path) -> dict[str, dict[str, Any]]:
             raise FrfidError(f"{path}: /tune: missing (run frfid tune {path} first)")
         for name, g in f[TUNE_GROUP].items():
             entry: dict[str, Any] = {k: g[k][()] for k in ("num", "den", "num_d", "den_d")}
+            if "sos" in g:
+                entry["sos"] = np.atleast_2d(np.asarray(g["sos"][()], dtype=float))
             for key, raw in g.attrs.items():
                 if key in ("params", "gain_margins", "settings", "margins", "warnings"):
                     entry[key] = read_json_attr(g, key)
