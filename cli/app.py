@@ -12,7 +12,7 @@ from typing import Annotated
 
 import typer
 
-from frfid_cli import fit, measure, shape, simulate, tune
+from frfid_cli import export, fit, measure, shape, simulate, tune
 
 __all__ = ["app", "main"]
 
@@ -53,6 +53,7 @@ fit.register(app)
 tune.register(app)
 simulate.register(app)
 shape.register(app)
+export.register(app)
 
 
 # Commands whose every option is optional but which cannot run without one.
