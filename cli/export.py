@@ -137,6 +137,6 @@ def export(
         pw = f", prewarp {d.prewarp_hz:g} Hz" if d.prewarp_hz else ""
         console.print(f"{j.name}: {len(d.sos)} sections, {d.method} at {d.rate_hz:g} Hz{pw},"
                       f" |u| <= {j.u_limit_nm:g} N m ({j.limit_source})",
-                      markup=False, highlight=False)
+                      markup=False, highlight=False, soft_wrap=True)
     for p in written:
-        console.print(f"wrote {p}", markup=False, highlight=False)
+        console.print(f"wrote {p}", markup=False, highlight=False, soft_wrap=True)

@@ -349,6 +349,11 @@ def show(
         return
     for line in _describe_lines(info):
         console.print(line, highlight=False, markup=False, soft_wrap=True)
+    from frfid.tune.store import sos_lines
+
+    with user_errors():
+        for line in sos_lines(file):
+            console.print(line, highlight=False, markup=False, soft_wrap=True)
 
 
 def _describe_lines(info: dict[str, Any]) -> list[str]:

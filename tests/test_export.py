@@ -316,3 +316,18 @@ def test_tune_group_without_chain_or_params(tuned, tmp_path):
             del f["tune/joint1"].attrs[k]
     with pytest.raises(FrfidError, match=r"/tune/joint1: no controller chain"):
         prepare_export(path)
+
+
+def test_show_prints_the_sections(tuned, tmp_path):
+    path = tmp_path / "show.h5"
+    shutil.copy(tuned, path)
+    with h5py.File(path, "r+") as f:
+        f["experiment"].attrs["duration"] = 64 / 4000.0  # what frfid measure writes
+    res = runner.invoke(app, ["show", str(path)])
+    assert res.exit_code == 0, res.stderr
+    sos = read_tunes(path)["joint2"]["sos"]
+    lines = res.stdout.splitlines()
+    i = next(n for n, line in enumerate(lines) if line.startswith("/tune/joint2/sos:"))
+    assert "Tustin at 1000 Hz prewarped at 4 Hz" in lines[i]
+    got = np.array([[float(v) for v in line.split()] for line in lines[i + 1:i + 1 + len(sos)]])
+    np.testing.assert_allclose(got, sos, rtol=1e-9)

@@ -233,7 +233,9 @@ def _coeffs(j: JointExport, layout: str, float32: bool) -> np.ndarray:
     if float32:
         sos = sos.astype(np.float32).astype(float)
     if layout == "cmsis":
-        return np.column_stack([sos[:, 0], sos[:, 1], sos[:, 2], -sos[:, 4], -sos[:, 5]])
+        # + 0.0 turns -0.0 into 0.0
+        return np.column_stack([sos[:, 0], sos[:, 1], sos[:, 2], -sos[:, 4] + 0.0,
+                                -sos[:, 5] + 0.0])
     return sos
 
 

@@ -54,6 +54,7 @@ from frfid.tune.structure import ControllerParams
 
 __all__ = [
     "DEFAULT_MIN_COHERENCE",
+    "sos_lines",
     "TUNE_GROUP",
     "existing_tunes",
     "read_joint_plants",
@@ -366,3 +367,24 @@ def _upgrade_v1(entry: dict[str, Any]) -> None:
             m["peak_sensitivity_db"] = m.pop("modulus_margin_db")
             m["modulus_margin"] = _peak_db_to_modulus_margin(m["peak_sensitivity_db"])
     entry["format_version_read"] = 1
+
+
+def sos_lines(path: str | Path) -> list[str]:
+    """Text lines with each ``/tune/joint<k>``'s discrete sections (for ``frfid show``).
+
+    Empty when the file has no /tune or its groups have no ``sos`` (older files).
+    """
+    out: list[str] = []
+    with open_for_reading(path) as f:
+        if TUNE_GROUP not in f:
+            return out
+        for name, g in f[TUNE_GROUP].items():
+            if not isinstance(g, h5py.Group) or "sos" not in g:
+                continue
+            sos = np.atleast_2d(np.asarray(g["sos"][()], dtype=float))
+            dt = float(g.attrs.get("dt", float("nan")))
+            pw = float(g.attrs.get("sos_prewarp_hz", float("nan")))
+            out.append(f"/tune/{name}/sos: C(z) as {len(sos)} second-order sections, Tustin at"
+                       f" {1 / dt:g} Hz prewarped at {pw:.6g} Hz; rows b0 b1 b2 a0 a1 a2:")
+            out += ["    " + " ".join(f"{v: .10g}" for v in row) for row in sos]
+    return out
