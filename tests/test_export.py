@@ -177,7 +177,8 @@ def test_matlab_file(tuned, tmp_path):
         lower = t["gain_margins"]["lower_db"]
         assert s.margins.gain_margin_lower_db == pytest.approx(np.nan if lower is None else lower,
                                                              nan_ok=True)
-        assert s.margins.modulus_margin_db == pytest.approx(t["modulus_margin"])
+        assert s.margins.peak_sensitivity_db == pytest.approx(t["peak_sensitivity_db"])
+        assert s.margins.modulus_margin == pytest.approx(t["modulus_margin"])
         assert s.u_limit_nm == j.u_limit_nm
         # num_d/den_d: the sections expanded (MATLAB tf(num_d, den_d, Ts))
         z = np.exp(2j * np.pi * np.array([0.5, 4.0, 40.0]) * 1e-3)

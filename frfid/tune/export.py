@@ -68,7 +68,8 @@ class JointExport:
         Where ``u_limit_nm`` comes from.
     margins : dict
         ``crossover_hz``, ``phase_margin_deg``, ``gain_margin_upper_db``,
-        ``gain_margin_lower_db``, ``modulus_margin_db`` (from /tune; NaN when absent).
+        ``gain_margin_lower_db``, ``peak_sensitivity_db`` (Ms, dB), ``modulus_margin``
+        (1/Ms, linear) (from /tune; NaN when absent).
     """
 
     name: str
@@ -121,7 +122,8 @@ def _margins(entry: dict[str, Any]) -> dict[str, float]:
         "phase_margin_deg": _float(entry.get("phase_margin")),
         "gain_margin_upper_db": _float(gm.get("upper_db") if isinstance(gm, dict) else None),
         "gain_margin_lower_db": _float(gm.get("lower_db") if isinstance(gm, dict) else None),
-        "modulus_margin_db": _float(entry.get("modulus_margin")),
+        "peak_sensitivity_db": _float(entry.get("peak_sensitivity_db")),
+        "modulus_margin": _float(entry.get("modulus_margin")),
     }
 
 
