@@ -332,3 +332,29 @@ def test_show_prints_the_sections(tuned, tmp_path):
     assert "Tustin at 1000 Hz prewarped at 4 Hz" in lines[i]
     got = np.array([[float(v) for v in line.split()] for line in lines[i + 1:i + 1 + len(sos)]])
     np.testing.assert_allclose(got, sos, rtol=1e-9)
+
+
+@needs_cc
+@pytest.mark.parametrize("method", ["tustin", "zoh", "matched"])
+def test_c_second_order_sections_of_a_notched_chain(tmp_path, method):
+    from frfid.tune.ccode import CController, c_sources
+    from frfid.tune.chain import (
+        Chain,
+        ComplexPoles,
+        Gain,
+        Integrator,
+        LeadLag,
+        LowPass2,
+        Notch,
+    )
+
+    chain = Chain((Gain(40.0), LeadLag(1.5, 10.0), Integrator(0.8),
+                   Notch.from_depth_width(23.0, 20.0, 6.0), Notch(34.0, 0.03, 0.2),
+                   LowPass2(60.0, 0.5), ComplexPoles(120.0, 0.7)))
+    d = discretize_chain(chain, 1000.0, method, 4.0 if method == "tustin" else None)
+    assert sum(1 for r in d.sos if r[5] != 0) >= 4  # second-order sections present
+    h, c = c_sources([CController("notched", d.sos, float("inf"), 1000.0)])
+    exe = _compile(tmp_path, {"frfid_ctrl.h": h.encode(), "frfid_ctrl.c": c.encode()})
+    x = np.random.default_rng(3).standard_normal(N_SAMPLES) * 1e-3
+    got = _run_c(exe, 0, x)
+    assert _max_rel(got, scipy.signal.sosfilt(d.sos, x)) <= 1e-12

@@ -9,7 +9,6 @@ import numpy as np
 
 from frfid.tune.evaluate import TuneResult
 from frfid.tune.margins import LoopMargins, tf_response
-from frfid.tune.structure import controller_response
 
 __all__ = ["plot_tune"]
 
@@ -79,12 +78,11 @@ def plot_tune(result: TuneResult, path: str | Path) -> Path:
     curves = []
     if r.plant.model is not None:
         f = _grid_hz(r)
-        L = tf_response(r.plant.model, 2 * np.pi * f) * controller_response(
-            r.design.params, 2 * np.pi * f)
+        L = tf_response(r.plant.model, 2 * np.pi * f) * r.design.chain.freqresp(f)
         curves.append(("model", f, L, "C0", "-", r.margins_model))
     if r.plant.has_frf:
         f = r.plant.freq_hz
-        L = r.plant.frf * controller_response(r.design.params, 2 * np.pi * f)
+        L = r.plant.frf * r.design.chain.freqresp(f)
         curves.append(("FRF", f, L, "C1", ".", r.margins_frf))
 
     for label, f, L, color, style, m in curves:
