@@ -40,6 +40,12 @@ class InputKind(StrEnum):
     command = "command"
 
 
+class Estimator(StrEnum):
+    welch = "welch"
+    lpm = "lpm"
+    lrm = "lrm"
+
+
 DEFAULT_FS_HZ = 4000.0
 DEFAULT_DURATION_S = 100.0
 DEFAULT_BAND_HZ = (0.1, 200.0)
@@ -181,6 +187,44 @@ def measure(
     overlap: Annotated[
         float, typer.Option(help="Welch segment overlap as a fraction of nperseg, 0 <= x < 1.")
     ] = 0.5,
+    realisations: Annotated[
+        int | None,
+        typer.Option(
+            help="Rig multisine: best linear approximation from M >= 2 random-phase"
+            " realisations (with --periods P >= 2 each): H_std split into noise and"
+            " nonlinear distortion. Replaces --duration.",
+            show_default=False,
+        ),
+    ] = None,
+    periods: Annotated[
+        int | None,
+        typer.Option(help="With --realisations: periods per realisation after the transient"
+                     " periods.", show_default=False),
+    ] = None,
+    estimator: Annotated[
+        Estimator,
+        typer.Option(
+            help="Noise/non-periodic records: welch (segment averaging), lpm (local"
+            " polynomial method: transient removed, full record resolution) or lrm (local"
+            " rational method: best on sharp resonances). See docs/MEASURE.md.",
+        ),
+    ] = Estimator.welch,
+    degree: Annotated[
+        int,
+        typer.Option(help="LPM/LRM: degree R of the local polynomials (LRM: numerator and"
+                     " transient)."),
+    ] = 2,
+    half_width: Annotated[
+        int | None,
+        typer.Option(
+            help="LPM/LRM: lines on each side of the estimated one (window 2n+1 lines;"
+            " default 4 for lpm, 12 for lrm).",
+            show_default=False,
+        ),
+    ] = None,
+    den_degree: Annotated[
+        int, typer.Option(help="LRM: degree of the local denominator.")
+    ] = 2,
     out: Annotated[
         Path | None,
         typer.Option(
@@ -219,10 +263,14 @@ def measure(
 
     with user_errors():
         spectral = workflow.spectral_settings(window=window, nperseg=nperseg, overlap=overlap)
+        local = workflow.local_settings(estimator.value, degree, half_width, den_degree)
+        bla = workflow.bla_settings(realisations, periods)
         workflow.check_plot_folder(plot)
         if (robot is None) == (from_file is None):
             raise FrfidError("expected exactly one of --robot NAME|FILE.toml and --from FILE")
         import_options = (("--excitation", excitation), ("--input", input_), ("--output", output))
+        if from_file is not None and bla is not None:
+            raise FrfidError("--realisations: only with --robot (the simulated rig)")
         if from_file is not None:
             missing = [name for name, value in import_options if value is None]
             if missing:
@@ -240,6 +288,7 @@ def measure(
                 force=force,
                 input_kind=(input_kind or InputKind.measured).value,
                 float32=float32,
+                local=local,
             )
         else:
             if input_kind is not None:
@@ -276,6 +325,8 @@ def measure(
                     force=force,
                     progress=update,
                     float32=float32,
+                    local=local,
+                    bla=bla,
                 )
         plots = workflow.plot(result, plot) if plot is not None else []
     if json_out:
@@ -290,6 +341,13 @@ def _print_summary(result: Any) -> None:
     s = result.settings
     if s.get("method") == "multisine":
         how = (f"multisine, {s['lines']} lines, {s['periods_averaged']} periods averaged,"
+               f" {s['resolution_hz']:.4g} Hz resolution")
+    elif s.get("method") == "bla":
+        how = (f"multisine BLA, {s['realisations']} realisations x {s['periods']} periods,"
+               f" {s['lines']} lines, {s['resolution_hz']:.4g} Hz resolution")
+    elif s.get("method") in ("lpm", "lrm"):
+        orders = f"R={s['degree']}" + (f", Ra={s['den_degree']}" if "den_degree" in s else "")
+        how = (f"{s['method'].upper()} ({orders}, half-width {s['half_width']}, {s['dof']} dof),"
                f" {s['resolution_hz']:.4g} Hz resolution")
     else:
         how = (f"Welch, {s['window']} window, nperseg {s['nperseg']}, overlap {s['overlap']:g},"
@@ -320,6 +378,15 @@ def _print_summary(result: Any) -> None:
         " |H_jj| in decades/decade at the low and high end of the coherent band.",
         highlight=False, markup=False, style="dim",
     )
+    for row in result.joints:
+        if "bla" in row:
+            b = row["bla"]
+            console.print(
+                f"BLA {row['joint']} {row['name']}: median std / |H| noise {b['noise_rel']:.2%},"
+                f" nonlinear {b['nonlinear_rel']:.2%} (below {b['low_hz']:g} Hz:"
+                f" {b['noise_rel_low']:.2%}, {b['nonlinear_rel_low']:.2%})",
+                highlight=False, markup=False,
+            )
     for w in result.warnings:
         console.print(f"warning: {w}", style="yellow", highlight=False, markup=False)
     console.print(f"wrote {result.path}", highlight=False, markup=False)
@@ -418,6 +485,9 @@ def _frf_lines(e: dict[str, Any]) -> list[str]:
     out.append(f"    settings: {_kv(settings)}")
     if isinstance(routes, dict):
         out += [f"    {name}: {text}" for name, text in routes.items()]
+    for row in e.get("bla") or []:
+        out.append(f"    BLA {row['element']}: median std/|H| noise {row['noise_rel_median']:.2%},"
+                   f" nonlinear distortion {row['nonlinear_rel_median']:.2%}")
     return out
 
 

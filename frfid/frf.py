@@ -9,7 +9,7 @@ analyser is a valid FRF.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -49,6 +49,10 @@ class FRF:
         sampled controller, so H carries the hold's delay 1/(2 fs) relative to the
         continuous plant; ``"measured"``, a sampled measurement like y, so it does not
         (:attr:`hold_delay_s` is 0). None: unknown (treated as measured).
+    extras : dict of str to ndarray
+        Further per-line datasets of some estimators (last axis F), written under
+        ``/frf`` by name (e.g. the LPM/LRM transient ``transient_y``, the multisine BLA's
+        ``H_std_noise``); see docs/FORMAT.md. Empty by default.
 
     Examples
     --------
@@ -67,6 +71,7 @@ class FRF:
     H_std: np.ndarray | None = None
     fs_hz: float | None = None
     input_kind: str | None = None
+    extras: dict[str, np.ndarray] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         self.freq_hz = np.asarray(self.freq_hz, dtype=float)

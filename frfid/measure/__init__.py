@@ -9,6 +9,8 @@ Modules (one concept each):
   :func:`controller_frf`, :func:`sampled_true_frf`.
 - :mod:`frfid.measure.estimate`: :func:`estimate_frf` (both routes, MIMO, Welch or
   multisine), :class:`SpectralSettings`, :class:`MultisineInfo`.
+- :mod:`frfid.measure.local`: the local polynomial / rational methods (LPM, LRM) behind
+  ``estimate_frf(..., method="lpm" | "lrm")``, :class:`LocalSettings`.
 - :mod:`frfid.measure.summary`: :func:`summarize`, the per-joint table.
 
 Typical use (what ``frfid measure --robot slave`` does, minus the file):
@@ -40,6 +42,7 @@ from frfid.measure.estimate import (
     sensitivity_route,
 )
 from frfid.measure.excitation import Excitation, ExcitationSpec, make_excitation
+from frfid.measure.local import LocalSettings
 from frfid.measure.rig import (
     Experiments,
     controller_frf,
@@ -54,6 +57,7 @@ __all__ = [
     "Excitation",
     "ExcitationSpec",
     "Experiments",
+    "LocalSettings",
     "MultisineInfo",
     "SpectralSettings",
     "controller_frf",
@@ -79,11 +83,17 @@ def measure_robot(
     settings: SpectralSettings | None = None,
     progress: Callable[[float], None] | None = None,
     use_numba: bool = True,
+    method: str = "welch",
+    local: LocalSettings | None = None,
+    band_hz: tuple[float, float] | None = None,
 ) -> tuple[Experiments, FRF]:
     """Simulate the experiments and estimate the FRF (route 1 with the discrete controllers).
 
     ``spec`` None: ``ExcitationSpec()`` (noise, robot-file RMS, 0.1-200 Hz); ``settings``
     None: ``SpectralSettings()``. Other arguments as :func:`simulate_rig`.
+
+    ``method`` / ``local`` / ``band_hz`` are passed to :func:`estimate_frf` (``"welch"``,
+    ``"lpm"`` or ``"lrm"``; see :mod:`frfid.measure.local`).
 
     ``progress`` receives fractions in (0, 1]: 0..0.9 during the simulation, 1.0 when the
     estimate is done.
@@ -108,6 +118,9 @@ def measure_robot(
         settings=settings,
         multisine=exp.multisine_info(),
         excited=exp.excited,
+        method=method,
+        local=local,
+        band_hz=band_hz,
     )
     if progress is not None:
         progress(1.0)

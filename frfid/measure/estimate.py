@@ -395,6 +395,8 @@ def estimate_frf(
     excited: Sequence[int] | None = None,
     band_hz: tuple[float, float] | None = None,
     label: str = "",
+    method: str = "welch",
+    local: Any = None,
 ) -> FRF:
     """Estimate the plant FRF matrix from closed-loop experiments (both routes).
 
@@ -427,6 +429,14 @@ def estimate_frf(
         multisine: every excited line).
     label : str
         Prefix for error messages (e.g. the file name).
+    method : {"welch", "lpm", "lrm"}
+        ``"welch"`` (default): Welch averaging (noise) or period averaging (multisine);
+        ``"lpm"`` / ``"lrm"``: local polynomial / rational method on the DFT of the whole
+        record (:mod:`frfid.measure.local`; non-periodic records; ``multisine`` must be
+        None), H_std from the local residuals, transients in ``FRF.extras``.
+    local : LocalSettings, optional
+        Settings of the local methods (degree, half-width, LRM denominator degree);
+        default ``LocalSettings(method)``.
 
     Returns
     -------
@@ -456,7 +466,16 @@ def estimate_frf(
     True
     """
     d, u, y, order = _check_inputs(d, u, y, fs_hz, excited, controller_frf, label)
-    if multisine is not None:
+    extras: dict[str, np.ndarray] = {}
+    if method in ("lpm", "lrm"):
+        from frfid.measure.local import local_frf  # LPM/LRM live in their own module
+
+        freq, S, PS, coh, H, var_term, extras = local_frf(
+            d, u, y, fs_hz, order, method, local, multisine, band_hz, label
+        )
+    elif method != "welch":
+        raise FrfidError(f"method: expected 'welch', 'lpm' or 'lrm', got {method!r}")
+    elif multisine is not None:
         _check_values(*_numpy_ranges(d, u, y), u.shape[2], label)
         info = MultisineInfo.coerce(multisine, fs_hz)
         freq, S, PS, coh, H, var_term = _multisine_estimate(d, u, y, fs_hz, order, info, label)
@@ -469,7 +488,7 @@ def estimate_frf(
             acc, fs_hz, u.shape[2], order, settings=settings, controller_frf=controller_frf,
             band_hz=band_hz,
         )
-    return _assemble(freq, S, PS, coh, H, var_term, controller_frf, band_hz)
+    return _assemble(freq, S, PS, coh, H, var_term, controller_frf, band_hz, extras=extras)
 
 
 def frf_from_accumulator(
@@ -498,13 +517,15 @@ def frf_from_accumulator(
     return _assemble(freq, S, PS, coh, H, var_term, controller_frf, band_hz, S_inv)
 
 
-def _assemble(freq, S, PS, coh, H, var_term, controller_frf, band_hz, S_inv=None) -> FRF:
+def _assemble(freq, S, PS, coh, H, var_term, controller_frf, band_hz, S_inv=None,
+              extras=None) -> FRF:
     H_std = np.sqrt(var_term)
     H_sens = None
     if controller_frf is not None:
         C = _controller_values(controller_frf, freq, S.shape[0])
         H_sens = sensitivity_route(S, C, S_inv)
-    frf = FRF(freq, H, H_sens=H_sens, S=S, PS=PS, coherence=coh, H_std=H_std)
+    frf = FRF(freq, H, H_sens=H_sens, S=S, PS=PS, coherence=coh, H_std=H_std,
+              extras=extras or {})
     return _restrict(frf, band_hz) if band_hz is not None else frf
 
 
@@ -749,4 +770,5 @@ def _restrict(frf: FRF, band_hz: tuple[float, float]) -> FRF:
         PS=pick(frf.PS),
         coherence=pick(frf.coherence),
         H_std=pick(frf.H_std),
+        extras={k: v[..., keep] for k, v in frf.extras.items()},
     )

@@ -139,6 +139,11 @@ def _bode_figure(plt, frf: FRF, reference, panels, title, units=None):  # noqa: 
             if frf.H_sens is not None and np.any(frf.H_sens[i, j] != 0):
                 ax_m.plot(f, np.abs(frf.H_sens[i, j]), color="C1", lw=0.8, label=_ROUTE_SENS)
                 ax_p.plot(f, _phase_deg(frf.H_sens[i, j]), color="C1", lw=0.8)
+            for key, color, name in (("H_std_noise", "C2", "noise std"),
+                                     ("H_std_nonlinear", "C3", "nonlinear std")):
+                if key in frf.extras:  # the multisine BLA's variance split
+                    ax_m.plot(f, np.real(frf.extras[key][i, j]), color=color, lw=0.7,
+                              label=name)
             if reference is not None:
                 ax_m.plot(f, np.abs(reference[i, j]), "k--", lw=0.8, label="reference")
                 ax_p.plot(f, _phase_deg(reference[i, j]), "k--", lw=0.8)
@@ -198,7 +203,8 @@ def _restrict(frf: FRF, keep: np.ndarray) -> FRF:
         return None if a is None else a[..., keep]
 
     return FRF(frf.freq_hz[keep], frf.H[..., keep], H_sens=pick(frf.H_sens), S=pick(frf.S),
-               PS=pick(frf.PS), coherence=pick(frf.coherence), H_std=pick(frf.H_std))
+               PS=pick(frf.PS), coherence=pick(frf.coherence), H_std=pick(frf.H_std),
+               extras={k: v[..., keep] for k, v in frf.extras.items()})
 
 
 def _phase_deg(H: np.ndarray) -> np.ndarray:

@@ -59,6 +59,11 @@ _FRF_UNITS = {
     "PS": "rad/(N m)",
     "coherence": "1",
     "H_std": "rad/(N m)",
+    # Added datasets of some estimators (FRF.extras; docs/FORMAT.md):
+    "transient_u": "N m (DFT / sqrt(N))",
+    "transient_y": "rad (DFT / sqrt(N))",
+    "H_std_noise": "rad/(N m)",
+    "H_std_nonlinear": "rad/(N m)",
 }
 
 
@@ -338,6 +343,8 @@ def _write_frf(
         value = getattr(frf, name)
         if value is not None:
             _dataset(g, name, np.asarray(value), units[name])
+    for name, value in frf.extras.items():
+        _dataset(g, name, np.asarray(value), units.get(name, ""))
     for key, value in settings.items():
         if isinstance(value, str | int | float | bool | np.generic) and value is not None:
             g.attrs[key] = value
@@ -572,7 +579,18 @@ def _describe_frf(g: h5py.Group) -> dict[str, Any]:
     info["settings"] = read_json_attr(g, "settings", default=None)
     if info["settings"] is None:
         info["settings"] = {k: _plain(v) for k, v in g.attrs.items()}
+    if all(k in g for k in ("H", "H_std_noise", "H_std_nonlinear")) and g["H"].ndim == 3:
+        info["bla"] = _describe_bla(g)
     return info
+
+
+def _describe_bla(g: h5py.Group) -> list[dict[str, Any]]:
+    """Per diagonal element: median noise and nonlinear std of the BLA relative to |H|."""
+    mag = np.abs(g["H"][()])
+    noise, nl = g["H_std_noise"][()] / mag, g["H_std_nonlinear"][()] / mag
+    n = min(mag.shape[0], mag.shape[1])
+    return [{"element": f"joint{k + 1}", "noise_rel_median": float(np.median(noise[k, k])),
+             "nonlinear_rel_median": float(np.median(nl[k, k]))} for k in range(n)]
 
 
 def _describe_robot_text(ds: h5py.Dataset) -> dict[str, Any]:

@@ -32,6 +32,7 @@ from frfid.limits import (
     check_seed,
 )
 from frfid.measure import measure_robot
+from frfid.measure.bla import BLASettings
 from frfid.measure.estimate import MultisineInfo, SpectralSettings, estimate_frf
 from frfid.measure.excitation import ExcitationSpec, multisine_lines, period_samples
 from frfid.measure.importer import (
@@ -40,6 +41,7 @@ from frfid.measure.importer import (
     excited_band,
     import_record,
 )
+from frfid.measure.local import LocalSettings, check_local_length
 from frfid.measure.rig import Experiments, sampled_true_frf
 from frfid.measure.store import IMPORTED_ROBOT, ControllerRecord, write_measurement
 from frfid.measure.stream import write_streamed_measurement
@@ -50,7 +52,9 @@ __all__ = [
     "MeasureResult",
     "check_plot_folder",
     "excitation_spec",
+    "bla_settings",
     "load",
+    "local_settings",
     "measure_record_to_file",
     "measure_robot_to_file",
     "plot",
@@ -138,6 +142,32 @@ def spectral_settings(
         raise FrfidError(_as_option(str(exc))) from None
 
 
+def local_settings(
+    estimator: str, degree: int = 2, half_width: int | None = None, den_degree: int = 2
+) -> LocalSettings | None:
+    """Validated LPM/LRM settings for ``--estimator lpm|lrm`` (None for ``welch``)."""
+    if estimator == "welch":
+        return None
+    try:
+        return LocalSettings(estimator, degree, half_width, den_degree)
+    except FrfidError as exc:
+        raise FrfidError(_as_option(str(exc))) from None
+
+
+def bla_settings(realisations: int | None, periods: int | None) -> BLASettings | None:
+    """Validated ``--realisations M --periods P`` (None when --realisations is not given)."""
+    if realisations is None:
+        if periods is not None:
+            raise FrfidError("--periods: only with --realisations M (the multisine BLA)")
+        return None
+    if periods is None:
+        raise FrfidError("--realisations: give --periods P too (periods per realisation)")
+    try:
+        return BLASettings(realisations, periods)
+    except FrfidError as exc:
+        raise FrfidError(_as_option(str(exc))) from None
+
+
 def excitation_spec(**kw: Any) -> ExcitationSpec:
     """Validated excitation settings (see :class:`frfid.measure.excitation.ExcitationSpec`)."""
     try:
@@ -155,6 +185,12 @@ _OPTION_NAMES = {
     "excitation period_s": "--period",
     "excitation transient_periods": "--transient-periods",
     "excitation line_step": "--line-step",
+    "local method": "--estimator",
+    "bla realisations": "--realisations",
+    "bla periods": "--periods",
+    "local degree": "--degree",
+    "local half_width": "--half-width",
+    "local den_degree": "--den-degree",
 }
 
 
@@ -178,6 +214,8 @@ def measure_robot_to_file(
     force: bool = False,
     progress: Callable[[float], None] | None = None,
     float32: bool = False,
+    local: LocalSettings | None = None,
+    bla: BLASettings | None = None,
 ) -> MeasureResult:
     """Run the simulated rig, estimate both routes, summarise and write the file.
 
@@ -199,6 +237,13 @@ def measure_robot_to_file(
         Replace an existing ``out``.
     progress : callable, optional
         ``progress(fraction)``, fraction in (0, 1].
+    local : LocalSettings, optional
+        Estimate with the local polynomial / rational method instead of Welch (noise
+        excitation only), on the lines of the excitation band.
+    bla : BLASettings, optional
+        Multisine best linear approximation: M random-phase realisations of
+        ``transient_periods + P`` periods each (``duration_s`` is then ignored), the
+        variance split into noise and nonlinear distortion (:mod:`frfid.measure.bla`).
 
     float32 : bool
         Store the raw signals as float32 (half the file size; the FRF is estimated from
@@ -223,7 +268,20 @@ def measure_robot_to_file(
                      folder=Path(out).parent, option=f"--duration {duration_s:g} at --fs {fs_hz:g}")
     n_samples = int(round(duration_s * fs_hz))
     method = "multisine" if spec.kind == "multisine" else "welch"
-    if method == "welch":
+    if bla is not None and (method != "multisine" or local is not None):
+        raise FrfidError(
+            "--realisations: expects --excitation-kind multisine (and --estimator welch)"
+        )
+    if local is not None and method == "multisine":
+        raise FrfidError(
+            f"--estimator {local.method}: expects noise excitation; a multisine is estimated"
+            " leakage-free on its excited lines (use --estimator welch)"
+        )
+    if local is not None:
+        band = _noise_band(spec, fs_hz)
+        check_local_length(n_samples, fs_hz, band, local, f"--duration {duration_s:g} s")
+        method = local.method
+    elif method == "welch":
         nperseg = spectral.resolved_nperseg(n_samples, fs_hz) if spectral.nperseg is None else (
             spectral.nperseg
         )
@@ -235,18 +293,31 @@ def measure_robot_to_file(
         period_samples(spec, fs_hz)  # validates the period against fs before simulating
         lines = multisine_lines(spec, fs_hz) * fs_hz / period_samples(spec, fs_hz)
         band = (float(lines[0]), float(lines[-1]))
+    estimator_request: dict[str, Any] | None = None
+
     def settings_of(exp: Experiments) -> dict[str, Any]:
-        st = _settings(method, spectral, exp.n_samples, fs_hz, exp.multisine_info())
+        nonlocal estimator_request
+        if bla is not None:
+            st = _bla_settings(exp, bla, fs_hz)
+        else:
+            st = _settings(method, spectral, exp.n_samples, fs_hz, exp.multisine_info(), local)
+        if bla is not None or local is not None:
+            estimator_request = dict(st)
         st["routes"] = ROUTE_NOTES
         return st
 
     def attrs_of(exp: Experiments) -> dict[str, Any]:
+        settings_of(exp)
         return {
             "seed": -1 if seed is None else int(seed),
             "rms_nm": list(exp.rms_nm),
             "source": "simulated rig (frfid.measure.rig)",
             "imperfections": bool(exp.imperfections),
-            **_request_attrs(robot, spec, fs_hz, duration_s, seed, spectral),
+            **_request_attrs(robot, spec, fs_hz, exp.duration_s if bla else duration_s, seed,
+                             spectral, estimator_request),
+            **({"realisations": bla.realisations, "periods": bla.periods,
+                "samples_per_realisation": exp.n_samples // bla.realisations}
+               if bla is not None else {}),
             "input_kind": COMMAND,  # u is the held controller output (+ d): docs/IMPORT.md
         }
 
@@ -258,10 +329,15 @@ def measure_robot_to_file(
             force=force, progress=progress, float32=float32,
         )
     else:
-        exp, frf = measure_robot(
-            robot, spec, fs_hz=fs_hz, duration_s=duration_s, seed=seed, settings=spectral,
-            progress=progress,
-        )
+        if bla is not None:
+            exp, frf = _measure_bla(robot, spec, bla, fs_hz, seed, progress)
+        else:
+            exp, frf = measure_robot(
+                robot, spec, fs_hz=fs_hz, duration_s=duration_s, seed=seed, settings=spectral,
+                progress=progress, method=local.method if local is not None else "welch",
+                local=local, band_hz=band if local is not None else None,
+            )
+        frf.fs_hz, frf.input_kind = float(fs_hz), COMMAND
         controllers = [
             ControllerRecord(np.asarray(j.controller_num), np.asarray(j.controller_den), nd,
                              dd, fs_hz)
@@ -276,6 +352,11 @@ def measure_robot_to_file(
     settings = settings_of(exp)
     names = [j.name for j in robot.joints]
     rows = summarize(frf, band_hz=band, names=names)
+    if bla is not None:
+        from frfid.measure.bla import bla_summary
+
+        for j, row in enumerate(rows):
+            row["bla"] = bla_summary(frf, j)
     return MeasureResult(
         path=path,
         title=robot.name,
@@ -288,11 +369,48 @@ def measure_robot_to_file(
     )
 
 
+def _measure_bla(
+    robot: Robot, spec: ExcitationSpec, bla: BLASettings, fs_hz: float, seed: int | None,
+    progress: Callable[[float], None] | None,
+) -> tuple[Any, FRF]:
+    """Simulate the realisations, estimate the BLA, join the records for the file."""
+    from frfid.measure.bla import concatenate_realisations, estimate_bla, simulate_bla
+    from frfid.measure.rig import controller_frf
+
+    def sim(x: float) -> None:
+        if progress is not None:
+            progress(0.9 * x)
+
+    exps = simulate_bla(robot, spec, bla, fs_hz, seed, sim)
+    frf = estimate_bla([(e.d, e.u, e.y) for e in exps], fs_hz, exps[0].multisine_info(),
+                       controller_frf=controller_frf(robot, fs_hz), excited=exps[0].excited)
+    if progress is not None:
+        progress(1.0)
+    return concatenate_realisations(exps), frf
+
+
+def _bla_settings(exp: Any, bla: BLASettings, fs_hz: float) -> dict[str, Any]:
+    info = exp.multisine_info()
+    return {
+        "method": "bla",
+        "window": "boxcar",
+        "period_samples": int(info.period_samples),
+        "transient_periods": int(info.transient_periods),
+        **bla.to_json(),
+        "lines": int(info.bins.size),
+        "resolution_hz": fs_hz / info.period_samples,
+        "variance": "H_std: total (realisation scatter); H_std_noise, H_std_nonlinear: split",
+    }
+
+
 def _request_attrs(
     robot: Robot, spec: ExcitationSpec, fs_hz: float, duration_s: float, seed: int | None,
-    spectral: SpectralSettings,
+    spectral: SpectralSettings, estimator: dict[str, Any] | None = None,
 ) -> dict[str, str]:
-    """``/experiment`` attrs ``request`` (JSON) and ``request_fingerprint`` (SHA-256)."""
+    """``/experiment`` attrs ``request`` (JSON) and ``request_fingerprint`` (SHA-256).
+
+    ``estimator``: the LPM/LRM or BLA settings, added to the request (so a file made
+    with them never answers a plain Welch request, e.g. the pipeline's)."""
     import json
 
     from frfid.measure.request import (
@@ -304,6 +422,8 @@ def _request_attrs(
 
     req = measurement_request(robot, spec, fs_hz=fs_hz, duration_s=duration_s, seed=seed,
                               spectral=spectral)
+    if estimator:
+        req = {**req, "estimator": estimator}
     return {REQUEST_ATTR: json.dumps(req, sort_keys=True),
             REQUEST_FINGERPRINT_ATTR: request_fingerprint(req)}
 
@@ -322,6 +442,7 @@ def measure_record_to_file(
     force: bool = False,
     input_kind: str = MEASURED,
     float32: bool = False,
+    local: LocalSettings | None = None,
 ) -> MeasureResult:
     """Import a recorded SISO experiment, estimate H = PS/S, summarise and write the file.
 
@@ -350,6 +471,8 @@ def measure_record_to_file(
         (the fit then removes the hold delay 1/(2 fs)); see :mod:`frfid.inputkind`.
     float32 : bool
         Store the raw signals as float32 (the FRF is estimated from float64).
+    local : LocalSettings, optional
+        Estimate with LPM/LRM (non-periodic records) instead of Welch.
 
     Returns
     -------
@@ -377,16 +500,26 @@ def measure_record_to_file(
         bins = detect_multisine_lines(rec.d[0], p, transient_periods)
         info = MultisineInfo(p, bins, transient_periods)
         band = (float(bins[0] * rec.fs_hz / p), float(bins[-1] * rec.fs_hz / p))
-    else:
+    if info is not None and local is not None:
+        raise FrfidError(
+            f"--estimator {local.method}: expects a non-periodic record; a multisine is"
+            " estimated leakage-free on its excited lines (use --estimator welch)"
+        )
+    if info is None and local is not None:
+        band = excited_band(rec.d[0], rec.fs_hz, spectral.resolved_nperseg(n, rec.fs_hz))
+        check_local_length(n, rec.fs_hz, band, local, str(source))
+    elif info is None:
         check_record_length(n, spectral.nperseg, str(source))
         _check_segments(n, spectral.resolved_nperseg(n, rec.fs_hz), spectral, str(source))
         band = excited_band(rec.d[0], rec.fs_hz, spectral.resolved_nperseg(n, rec.fs_hz))
     frf = estimate_frf(
-        rec.d, rec.u, rec.y, rec.fs_hz, settings=spectral, multisine=info, label=str(source)
+        rec.d, rec.u, rec.y, rec.fs_hz, settings=spectral, multisine=info, label=str(source),
+        method=local.method if local is not None else "welch", local=local,
+        band_hz=band if local is not None else None,
     )
     frf.fs_hz, frf.input_kind = float(rec.fs_hz), input_kind
-    method = "multisine" if info is not None else "welch"
-    settings = _settings(method, spectral, n, rec.fs_hz, info)
+    method = "multisine" if info is not None else (local.method if local else "welch")
+    settings = _settings(method, spectral, n, rec.fs_hz, info, local)
     settings["routes"] = {"H": ROUTE_NOTES["H"]}
     label = f"{output} / {input}"
     rows = summarize(frf, band_hz=band, names=[label])
@@ -412,6 +545,8 @@ def measure_record_to_file(
             "H_std": f"{output} / {input}",
             "S": f"{input} / {excitation}",
             "PS": f"{output} / {excitation}",
+            "transient_u": f"{input} ({source.name} units, DFT / sqrt(N))",
+            "transient_y": f"{output} ({source.name} units, DFT / sqrt(N))",
         },
         experiment_attrs={"source": str(source), "input_kind": input_kind},
         force=force,
@@ -522,8 +657,17 @@ def _noise_band(spec: ExcitationSpec, fs_hz: float) -> tuple[float, float]:
 
 def _settings(
     method: str, spectral: SpectralSettings, n_samples: int, fs_hz: float,
-    info: MultisineInfo | None,
+    info: MultisineInfo | None, local: LocalSettings | None = None,
 ) -> dict[str, Any]:
+    if local is not None:
+        n = local.resolved_half_width()
+        return {
+            **local.to_json(),
+            "window": "boxcar",
+            "record_samples": int(n_samples),
+            "resolution_hz": fs_hz / n_samples,
+            "local_band_hz": (2 * n + 1) * fs_hz / n_samples,
+        }
     if method == "multisine" and info is not None:
         n_periods = n_samples // info.period_samples - info.transient_periods
         return {

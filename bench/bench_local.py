@@ -1,0 +1,176 @@
+"""Benchmark of the local estimators (LPM, LRM) against Welch: ``python bench/run.py local``.
+
+Every figure is measured in the same run against the named baseline (Welch, today's
+estimator, on the same data unless said otherwise), against the rig's exact sampled FRF
+(:func:`frfid.measure.rig.sampled_true_frf`: the linear part the rig simulates).
+
+1. **Flexible modes, master, 10 s per joint**: RMS relative error of the diagonal of H
+   within +-20 % of each joint's resonance, LRM and LPM against Welch on the same
+   records, (a) the default rig (friction's best-linear-approximation shift, ~1 %, is in
+   every estimate) and (b) friction and quantisation off. Target: LRM at least 10x lower.
+2. **Record length, slave, noise excitation**: median relative error of the diagonal of H
+   over 1-150 Hz, Welch on 100 s against LPM on 33 s (default window and half-width 24,
+   and 20 s) and LRM on 33 s; friction off (so that
+   the error is the estimator's, not the best-linear-approximation shift that every
+   estimator shares: see 2b) with the robot's sensor noise. Target: LPM(33 s) <= Welch(100 s).
+   2b: the same with the full rig (friction on), for reference.
+3. **H_std calibration**: 40 seeds of the slave (friction off, sensor noise 2e-3 rad,
+   1 kHz, 8 s), observed variance of H over the seeds / mean predicted H_std^2, median
+   over the coherent lines of 2-60 Hz, per element. Target: 0.8-1.25.
+4. **Speed**: 3 experiments x 7 channels (d, 3 u, 3 y) x 400k samples, LPM against
+   Welch, (a) on the excitation band 0.1-200 Hz (what ``frfid measure --estimator lpm``
+   estimates: 19,990 lines) and (b) on every line up to Nyquist (199,991). Target 2x.
+
+Set ``FRFID_BENCH_QUICK=1`` for a smaller run (10 seeds in 3).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import time
+
+import numpy as np
+
+from frfid.measure import (
+    ExcitationSpec,
+    LocalSettings,
+    estimate_frf,
+    sampled_true_frf,
+    simulate_rig,
+)
+from frfid.robots import load_robot
+
+FS = 4000.0
+QUICK = bool(os.environ.get("FRFID_BENCH_QUICK"))
+
+
+def quiet(robot, **changes):
+    """The robot without friction, quantisation and saturation (sensor noise kept)."""
+    base = dict(coulomb_nm=0.0, encoder_counts_per_rev=2**60, saturation_nm=1e9)
+    base.update(changes)
+    return dataclasses.replace(
+        robot, joints=tuple(dataclasses.replace(j, **base) for j in robot.joints)
+    )
+
+
+def diag_rel_err(frf, robot, fs_hz):
+    truth = sampled_true_frf(robot, frf.freq_hz, fs_hz)
+    return np.array([np.abs(frf.H[i, i] / truth[i, i] - 1) for i in range(robot.n_joints)])
+
+
+def estimate(exp, method, band=(0.1, 200.0)):
+    return estimate_frf(exp.d, exp.u, exp.y, exp.fs_hz, excited=exp.excited, method=method,
+                        band_hz=band)
+
+
+def bench_modes() -> None:
+    master = load_robot("master")
+    variants = (("default rig", master),
+                ("friction and quantisation off, sensor noise", quiet(master)))
+    for label, robot in variants:
+        exp = simulate_rig(robot, ExcitationSpec(), FS, 10.0, seed=0)
+        print(f"1. master, 10 s per joint, {label}: RMS relative error of H_jj within +-20 %"
+              " of the joint's resonance")
+        rows = {}
+        for method in ("welch", "lpm", "lrm"):
+            frf = estimate(exp, method)
+            err = diag_rel_err(frf, robot, FS)
+            out = []
+            for j, joint in enumerate(robot.joints):
+                near = np.abs(frf.freq_hz / joint.flex.resonance_hz - 1) <= 0.2
+                out.append(float(np.sqrt(np.mean(err[j, near] ** 2))))
+            rows[method] = out
+        for j, joint in enumerate(robot.joints):
+            w, p, r = (rows[m][j] for m in ("welch", "lpm", "lrm"))
+            print(f"   joint {j + 1} ({joint.flex.resonance_hz:g} Hz): welch {w:.2%}  lpm {p:.2%}"
+                  f"  lrm {r:.2%}   welch/lrm {w / r:.1f}x"
+                  f" ({'OK' if w / r >= 10 else 'BELOW 10x'})  welch/lpm {w / p:.1f}x")
+
+
+def bench_length() -> None:
+    for label, robot in (("friction off, sensor noise", quiet(load_robot("slave"))),
+                         ("full rig (friction on)", load_robot("slave"))):
+        print(f"2. slave, noise excitation, {label}: median relative error of H_jj, 1-150 Hz")
+        res = {}
+        for method, dur, n in (("welch", 100.0, None), ("welch", 33.0, None),
+                               ("lpm", 33.0, None), ("lpm", 33.0, 24), ("lpm", 20.0, None),
+                               ("lrm", 33.0, None)):
+            exp = simulate_rig(robot, ExcitationSpec(), FS, dur, seed=1)
+            local = LocalSettings(method, half_width=n) if n is not None else None
+            frf = estimate_frf(exp.d, exp.u, exp.y, FS, excited=exp.excited, method=method,
+                               band_hz=(0.1, 200.0), local=local)
+            err = diag_rel_err(frf, robot, FS)
+            band = (frf.freq_hz >= 1.0) & (frf.freq_hz <= 150.0)
+            res[(method, dur, n)] = np.median(err[:, band], axis=1)
+        base = res[("welch", 100.0, None)]
+        for key, med in res.items():
+            ratio = med / base
+            name = key[0] + (f" n={key[2]}" if key[2] else "")
+            print(f"   {name:10s} {key[1]:5.0f} s: " + "  ".join(f"{m:.3%}" for m in med)
+                  + "   / welch 100 s: " + " ".join(f"{r:.2f}" for r in ratio))
+        for key in (("lpm", 33.0, None), ("lpm", 33.0, 24)):
+            ok = np.all(res[key] <= base)
+            print(f"   {key[0]} (half-width {key[2] or 'default'}) 33 s reaches Welch 100 s on"
+                  f" every joint: {'OK' if ok else 'NO'}")
+
+
+def bench_calibration() -> None:
+    seeds = 10 if QUICK else 40
+    robot = quiet(load_robot("slave"), noise_std_rad=2e-3)
+    runs = {"lpm": ([], []), "lrm": ([], []), "welch": ([], [])}
+    coherence = {}
+    for seed in range(seeds):
+        exp = simulate_rig(robot, ExcitationSpec(band_hz=(1.0, 400.0)), 1000.0, 8.0, seed=seed)
+        for method, (h, s2) in runs.items():
+            frf = estimate(exp, method, band=(2.0, 60.0))
+            h.append(frf.H)
+            s2.append(frf.H_std**2)
+            coherence[method] = frf.coherence
+    print(f"3. H_std calibration, {seeds} seeds (slave, friction off, noise 2e-3 rad, 8 s):"
+          " observed / predicted variance, median over coherent lines, 9 elements")
+    for method, (h, s2) in runs.items():
+        h = np.array(h)
+        emp = np.mean(np.abs(h - h.mean(axis=0)) ** 2, axis=0) * seeds / (seeds - 1)
+        ratio = emp / np.mean(s2, axis=0)
+        coh = coherence[method]
+        med = [np.median(ratio[i, j][coh[i, i] > 0.5]) for i in range(3) for j in range(3)]
+        ok = all(0.8 <= m <= 1.25 for m in med)
+        print(f"   {method:5s}: {min(med):.3f} .. {max(med):.3f}"
+              f"  ({'OK' if ok else 'OUTSIDE 0.8-1.25'})")
+
+
+def best_of(fn, repeat: int = 2) -> float:
+    best = np.inf
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        fn()
+        best = min(best, time.perf_counter() - t0)
+    return best
+
+
+def bench_speed() -> None:
+    rng = np.random.default_rng(0)
+    n = 400_000
+    d = rng.standard_normal((3, n))
+    u = rng.standard_normal((3, n, 3)) + d[:, :, None]
+    y = rng.standard_normal((3, n, 3)) + u
+    t_w = best_of(lambda: estimate_frf(d, u, y, FS))
+    t_band = best_of(lambda: estimate_frf(d, u, y, FS, method="lpm", band_hz=(0.1, 200.0)))
+    t_all = best_of(lambda: estimate_frf(d, u, y, FS, method="lpm"), 1)
+    print("4. speed, 3 x 7 channels x 400k samples (best of 2):")
+    print(f"   welch (8191 lines): {t_w:.2f} s")
+    print(f"   lpm 0.1-200 Hz (19,990 lines): {t_band:.2f} s = {t_band / t_w:.2f} x welch"
+          f" ({'OK' if t_band <= 2 * t_w else 'ABOVE 2x'})")
+    print(f"   lpm every line (199,991 lines): {t_all:.2f} s = {t_all / t_w:.2f} x welch")
+
+
+def main() -> None:
+    bench_modes()
+    bench_length()
+    bench_calibration()
+    bench_speed()
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,634 @@
+"""Local polynomial (LPM) and local rational (LRM) FRF estimation, closed loop, MIMO.
+
+Both work on the DFT of the **whole** record, ``X(k) = sum_n x[n] exp(-j 2 pi k n / N) /
+sqrt(N)``. For a linear system the DFT of any finite record obeys exactly
+
+    Z(k) = G(k) D(k) + T(k) + V(k),
+
+G the FRF from the excitation d to a recorded channel z (an input u or an output y),
+T(k) the transient (leakage) term, a smooth function of frequency set by the initial and
+final state of the record, and V the noise. Around each line k the method models G and T
+on the ``2 n + 1`` lines ``k - n .. k + n`` (``r = -n .. n``, n the half-width) and
+solves a small least-squares problem:
+
+- **LPM** (Pintelon, Schoukens, Vandersteen, Barbe, IEEE TIM 59(5), 2010, parts I/II):
+  ``G(k + r) = sum_{s=0..R} g_s r^s``, ``T(k + r) = sum_{s=0..R} t_s r^s``; 2(R + 1)
+  unknowns, ``G(k) = g_0``. The leakage error falls as ``(B_LPM / B_3dB)^(R + 2)``.
+  All channels of one experiment share the regressor (they share d).
+- **LRM** (McKelvey and Guerin, SYSID 2012): ``G = B/A``, ``T = C/A`` with polynomials
+  ``B`` (degree ``R``), ``C`` (degree ``R``) and ``A = 1 + sum_{s=1..Ra} a_s r^s``,
+  solved linearly from ``A Z = B D + C + A V`` (one denominator per channel); ``G(k) =
+  b_0``. Resonances sharper than the local band are modelled, not smoothed over.
+
+The closed-loop FRF uses d as the reference, as the Welch estimator does: per experiment
+the local fit gives column j of ``S = u/d`` and ``PS = y/d``, then ``H = PS S^-1`` and
+``H_sens = C^-1 (S^-1 - I)``.
+
+**H_std.** The LS residuals give the noise covariance across channels,
+``Sigma = E^H E / q`` with ``q = 2 n + 1 - p`` degrees of freedom (p unknowns per
+channel; for LRM the equation error is divided by A, the noise's own weighting). The
+error of the line estimate is ``delta G_c = sum_r g_c(r) V_c(k + r)``, g_c the first row
+of the LS solution operator (times A for LRM), so ``E[delta G_c delta G_c'^*] = Sigma_cc'
+sum_r g_c(r) g_c'(r)^*``. H_std then follows as for Welch: with ``w_i = [-H_i:, e_i]``
+over (u, y), ``var(H_ij) = sum_k w_i^T Q_k w_i^* |S^-1[k, j]|^2``. It includes the noise
+fed back through the loop and the stochastic part of nonlinear distortion.
+
+**Coherence** (local): ``|G|^2 P_D / (|G|^2 P_D + Sigma_cc)``, ``P_D`` the mean of
+``|D|^2`` over the window: the fraction of the channel's transient-free power that the
+excitation explains, as Welch's ``|G_yd|^2 / (G_dd G_yy)``.
+
+**Implementation.** The windows of all lines are gathered at once (``k + r`` index
+arrays), the regressors built for a block of lines and solved with ``np.linalg.solve``
+on the stacked normal equations (p x p per line and channel); blocks of at most
+``BLOCK_LINES`` lines bound the memory. No Python loop per line. The offsets are scaled
+to ``r / n`` and the D columns by the window's RMS of D, so the normal equations stay
+well conditioned whatever the excitation level. No maintained Python library implements
+LPM/LRM for closed-loop MIMO data (GraFIT, MIT, has a single-function LRM), hence this
+module.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from scipy import fft as sp_fft
+
+from frfid.errors import FrfidError
+
+__all__ = [
+    "BLOCK_LINES",
+    "LocalResult",
+    "LocalSettings",
+    "check_local_length",
+    "local_fit",
+    "local_frf",
+]
+
+BLOCK_LINES = 4096  # output lines solved per block (bounds the memory of the regressors)
+MIN_POWER = 1e-10  # lines whose local excitation power is below this fraction of the peak
+METHODS = ("lpm", "lrm")
+# Default half-width per method, measured on the built-in master (10 s, friction off,
+# RMS error within +-20 % of the flexible modes, bench/bench_local.py): LPM R=2 with n=4
+# (q=3 dof) beats n=6 (its polynomial smooths the modes: 0.23 -> 0.43 %); LRM (R=2, Ra=2,
+# 8 unknowns) models the modes, so a wider window only lowers its variance: n=6, 9, 12,
+# 16 gave 0.38/0.25/0.21/0.17 % (joint 1); n=12 (q=17) keeps the local band 2.5 Hz at 10 s.
+DEFAULT_HALF_WIDTH = {"lpm": 4, "lrm": 12}
+
+
+@dataclass(frozen=True)
+class LocalSettings:
+    """Settings of the local estimators.
+
+    Attributes
+    ----------
+    method : {"lpm", "lrm"}
+    degree : int
+        R: degree of the local polynomials of G and T (LPM), of the numerator B and the
+        transient C (LRM). Default 2.
+    half_width : int or None
+        n: lines on each side of the estimated one (window of 2n + 1 lines, a local band
+        of ``(2n + 1) fs / N`` Hz). None: ``DEFAULT_HALF_WIDTH[method]`` (4 LPM, 12 LRM),
+        raised if needed so that at least one degree of freedom is left.
+    den_degree : int
+        Ra: LRM denominator degree (default 2; ignored by LPM).
+
+    Examples
+    --------
+    >>> LocalSettings("lpm").unknowns, LocalSettings("lpm").resolved_half_width()
+    (6, 4)
+    >>> LocalSettings("lrm").unknowns, LocalSettings("lrm").dof
+    (8, 17)
+    """
+
+    method: str = "lpm"
+    degree: int = 2
+    half_width: int | None = None
+    den_degree: int = 2
+
+    def __post_init__(self) -> None:
+        if self.method not in METHODS:
+            raise FrfidError(f"local method: expected 'lpm' or 'lrm', got {self.method!r}")
+        for name, value, lo in (("degree", self.degree, 0), ("den_degree", self.den_degree, 1)):
+            if int(value) != value or value < lo:
+                raise FrfidError(f"local {name}: expected an integer >= {lo}, got {value}")
+        n = self.half_width
+        if n is not None:
+            if int(n) != n or n < 1:
+                raise FrfidError(f"local half_width: expected an integer >= 1, got {n}")
+            if self.dof < 1:
+                raise FrfidError(
+                    f"local degree: R = {self.degree} needs {self.unknowns} unknowns per line"
+                    f" ({self.method.upper()}), more than the {2 * n + 1} lines of half-width"
+                    f" {n}; expected half_width >= {(self.unknowns + 1) // 2} or a lower degree"
+                )
+
+    @property
+    def unknowns(self) -> int:
+        """Unknowns per line and channel, p."""
+        r = int(self.degree)
+        return 2 * (r + 1) + (int(self.den_degree) if self.method == "lrm" else 0)
+
+    def resolved_half_width(self) -> int:
+        """n used: the given one, else the default raised to leave >= 1 degree of freedom."""
+        if self.half_width is not None:
+            return int(self.half_width)
+        return max(DEFAULT_HALF_WIDTH[self.method], (self.unknowns + 1) // 2)
+
+    @property
+    def dof(self) -> int:
+        """Residual degrees of freedom per line, ``2 n + 1 - p``."""
+        return 2 * self.resolved_half_width() + 1 - self.unknowns
+
+    def to_json(self) -> dict[str, Any]:
+        """JSON-serialisable settings (with the resolved half-width and dof)."""
+        out: dict[str, Any] = {
+            "method": self.method,
+            "degree": int(self.degree),
+            "half_width": self.resolved_half_width(),
+            "half_width_requested": self.half_width,
+            "dof": self.dof,
+        }
+        if self.method == "lrm":
+            out["den_degree"] = int(self.den_degree)
+        return out
+
+
+@dataclass
+class LocalResult:
+    """Local fit of every channel of every experiment against its excitation.
+
+    Attributes
+    ----------
+    lines : ndarray of int, shape (F,)
+        DFT line indices k of the estimates (``freq = k fs / N``).
+    G : ndarray, shape (n_exp, C, F), complex
+        FRF from d to each channel z.
+    T : ndarray, shape (n_exp, C, F), complex
+        Transient term at the line (units of z, DFT scaled by 1/sqrt(N)).
+    Q : ndarray, shape (C, C, n_exp, F), complex
+        Covariance of the estimates G across channels, ``E[dG_c dG_c'^*]``.
+    sigma2 : ndarray, shape (n_exp, C, F)
+        Noise variance of each channel's DFT, ``E|V(k)|^2``.
+    power_d : ndarray, shape (n_exp, F)
+        Mean ``|D|^2`` over the window.
+    dof : int
+        Residual degrees of freedom per line.
+    """
+
+    lines: np.ndarray
+    G: np.ndarray
+    T: np.ndarray
+    Q: np.ndarray
+    sigma2: np.ndarray
+    power_d: np.ndarray
+    dof: int
+
+
+def check_local_length(
+    n_samples: int,
+    fs_hz: float,
+    band_hz: tuple[float, float] | None,
+    settings: LocalSettings,
+    source: str = "record",
+) -> None:
+    """Refuse, before any work, a record too short for the local bandwidth.
+
+    Parameters
+    ----------
+    n_samples : int
+        Samples per experiment N (lines ``k fs / N``).
+    fs_hz : float
+        Sample rate, Hz.
+    band_hz : (float, float) or None
+        The band to estimate, Hz (None: every line).
+    settings : LocalSettings
+    source : str
+        Named in the message (the option or file).
+
+    Raises
+    ------
+    FrfidError
+        No line of the band has a full window of 2n + 1 lines, or fewer unknowns than
+        lines (``settings.dof < 1``).
+
+    Examples
+    --------
+    >>> check_local_length(40, 4000.0, (0.1, 200.0), LocalSettings("lpm"))
+    ... # doctest: +ELLIPSIS
+    Traceback (most recent call last):
+    ...
+    frfid.errors.FrfidError: record: too short for the local bandwidth: 40 samples at ...
+    """
+    n = settings.resolved_half_width()
+    top = (int(n_samples) - 1) // 2
+    lo, hi = n + 1, top - n
+    if band_hz is not None:
+        lo = max(lo, int(np.ceil(band_hz[0] * n_samples / fs_hz)))
+        hi = min(hi, int(np.floor(band_hz[1] * n_samples / fs_hz)))
+    if hi < lo:
+        raise FrfidError(
+            f"{source}: too short for the local bandwidth: {n_samples} samples at"
+            f" {fs_hz:g} Hz leave no line of the band with a full window of {2 * n + 1} lines"
+            f" ({settings.method.upper()}, half-width {n}); use a longer record or a smaller"
+            " --half-width"
+        )
+
+
+def local_fit(
+    d: np.ndarray,
+    z: np.ndarray,
+    settings: LocalSettings,
+    *,
+    line_range: tuple[int, int] | None = None,
+    label: str = "",
+) -> LocalResult:
+    """Local LPM/LRM fit of ``z`` against the excitation ``d`` on every line of a range.
+
+    Parameters
+    ----------
+    d : ndarray, shape (n_exp, N)
+        Excitation of each experiment.
+    z : ndarray, shape (n_exp, C, N)
+        Recorded channels of each experiment.
+    settings : LocalSettings
+    line_range : (int, int), optional
+        First and last DFT line to estimate (inclusive); clipped to the lines that have a
+        full window (``n + 1 .. (N - 1) // 2 - n``: DC and Nyquist never enter a window).
+        Default: that whole range, minus the lines where some excitation has less than
+        ``MIN_POWER`` of its peak local power.
+    label : str
+        Prefix for error messages.
+
+    Returns
+    -------
+    LocalResult
+
+    Raises
+    ------
+    FrfidError
+        A record too short for the window, or no line left in ``line_range``.
+
+    Examples
+    --------
+    >>> rng = np.random.default_rng(0)
+    >>> d = rng.standard_normal((1, 4000))
+    >>> z = np.stack([np.convolve(d[0], [1.0, 0.5])[:4000]])[:, None, :]  # G = 1 + 0.5/z
+    >>> res = local_fit(d, z, LocalSettings("lpm"))
+    >>> k = res.lines[100]
+    >>> bool(abs(res.G[0, 0, 100] - (1 + 0.5 * np.exp(-2j * np.pi * k / 4000))) < 1e-8)
+    True
+    """
+    blocks = list(_fit_blocks(d, z, settings, line_range, label))
+    return LocalResult(
+        np.concatenate([b[0] for b in blocks]),
+        np.concatenate([b[1] for b in blocks], axis=-1),
+        np.concatenate([b[2] for b in blocks], axis=-1),
+        np.concatenate([b[3] for b in blocks], axis=-1),
+        np.concatenate([b[4] for b in blocks], axis=-1),
+        np.concatenate([b[5] for b in blocks], axis=-1),
+        settings.dof,
+    )
+
+
+def _fit_blocks(d, z, settings: LocalSettings, line_range, label: str):
+    """Yield (lines, G, T, Q, sigma2, power_d) for blocks of at most BLOCK_LINES lines."""
+    where = f"{label}: " if label else ""
+    d = np.asarray(d, dtype=float)
+    z = np.asarray(z, dtype=float)
+    n_samples = d.shape[1]
+    n = settings.resolved_half_width()
+    top = (n_samples - 1) // 2  # last line below Nyquist
+    lo_all, hi_all = n + 1, top - n
+    if hi_all < lo_all:
+        raise FrfidError(
+            f"{where}record too short for the local bandwidth: {n_samples} samples give"
+            f" {top} lines, {settings.method.upper()} with half-width {n} needs at least"
+            f" {2 * n + 1} lines besides DC and Nyquist ({2 * (2 * n + 2) + 1} samples)"
+        )
+    scale = 1.0 / np.sqrt(n_samples)
+    D = sp_fft.rfft(d, axis=-1, workers=-1)[:, : top + 1] * scale  # (n_exp, K)
+    Z = sp_fft.rfft(z, axis=-1, workers=-1)[..., : top + 1] * scale  # (n_exp, C, K)
+    p_d = _window_mean(np.abs(D) ** 2, n)  # (n_exp, K), valid for lo_all..hi_all
+    if line_range is None:
+        lines = np.arange(lo_all, hi_all + 1)
+        peak = p_d[:, lines].max(axis=1, keepdims=True)
+        lines = lines[np.all(p_d[:, lines] > MIN_POWER * peak, axis=0)]
+    else:
+        lines = np.arange(max(lo_all, int(line_range[0])), min(hi_all, int(line_range[1])) + 1)
+    if lines.size == 0:
+        raise FrfidError(
+            f"{where}record too short for the local bandwidth: no line of the band has a full"
+            f" window of {2 * n + 1} lines (half-width {n}); use a longer record, a wider"
+            " band or a smaller --half-width"
+        )
+    for k0 in range(int(lines[0]), int(lines[-1]) + 1, BLOCK_LINES):
+        k1 = min(k0 + BLOCK_LINES - 1, int(lines[-1]))
+        keep = lines[(lines >= k0) & (lines <= k1)]
+        if keep.size == 0:
+            continue
+        G, T, Q, sigma2 = _solve_block(D, Z, k0, k1, settings)
+        sel = keep - k0
+        yield keep, G[..., sel], T[..., sel], Q[..., sel], sigma2[..., sel], p_d[:, keep]
+
+
+def _window_mean(x: np.ndarray, n: int) -> np.ndarray:
+    """Mean of x over lines k - n .. k + n along the last axis (zeros where incomplete)."""
+    c = np.cumsum(x, axis=-1)
+    c = np.concatenate([np.zeros(x.shape[:-1] + (1,)), c], axis=-1)
+    out = np.zeros_like(x)
+    w = 2 * n + 1
+    out[..., n : x.shape[-1] - n] = (c[..., w:] - c[..., :-w]) / w
+    return out
+
+
+def _powers(n: int, count: int) -> np.ndarray:
+    """(W, count) matrix of (r/n)^s, r = -n..n, s = 0..count-1."""
+    return (np.arange(-n, n + 1) / n)[:, None] ** np.arange(count)[None, :]
+
+
+def _moments(x: np.ndarray, P: np.ndarray) -> np.ndarray:
+    """Window moments ``sum_r (r/n)^s x[..., k + r]`` for every complete window.
+
+    x (..., L + 2n) -> (..., s, L). A loop over the 2n + 1 shifts of contiguous slices
+    (a matrix product of the strided sliding-window view falls off BLAS and is ~10x
+    slower)."""
+    w, count = P.shape
+    length = x.shape[-1] - w + 1
+    out = np.zeros(x.shape[:-1] + (count, length), np.result_type(x, P))
+    for k in range(w):
+        xs = x[..., k : k + length]
+        for s in range(count):
+            if P[k, s] != 0:
+                out[..., s, :] += P[k, s] * xs
+    return out
+
+
+def _solve_block(D, Z, k0: int, k1: int, settings: LocalSettings):
+    """Fit lines k0..k1 (inclusive); returns G, T (n_exp, C, L), Q (n_exp, L, C, C),
+    sigma2 (n_exp, C, L)."""
+    n = settings.resolved_half_width()
+    if settings.method == "lpm":
+        return _lpm_block(D[:, k0 - n : k1 + n + 1], Z[..., k0 - n : k1 + n + 1], n, settings)
+    idx = np.arange(k0, k1 + 1)[None, :] + np.arange(-n, n + 1)[:, None]  # (W, L)
+    return _lrm_block(D[:, idx], Z[:, :, idx], n, settings)
+
+
+def _lpm_block(Dx, Zx, n: int, settings: LocalSettings):
+    """LPM on contiguous lines: the normal equations from window moments.
+
+    Every entry of K^H K and K^H Z is a sum over the window of a per-line product times
+    a power of r, so all lines' normal equations come from a few sliding-window matrix
+    products; the residual covariance is ``Z^H Z - b^H theta``. Solved in scaled
+    coordinates (D columns divided by the window's RMS of D)."""
+    R = int(settings.degree)
+    m = R + 1
+    P = _powers(n, 2 * R + 1)
+    n_exp, C = Zx.shape[:2]
+    m_dd = _moments(np.abs(Dx) ** 2, P)  # (n_exp, 2R+1, L)
+    m_d = _moments(np.conj(Dx), P)
+    m_1 = P.sum(axis=0)  # (2R+1,)
+    m_dz = _moments(np.conj(Dx)[:, None] * Zx, P[:, :m])  # (n_exp, C, m, L)
+    m_z = _moments(Zx, P[:, :m])
+    L = m_dd.shape[-1]
+    rms = np.sqrt(np.maximum(m_dd[:, 0] / (2 * n + 1), 0.0))  # (n_exp, L)
+    rms = np.where(rms > 0, rms, 1.0)
+    a_idx = np.arange(m)[:, None] + np.arange(m)[None, :]
+    A = np.empty((2 * m, 2 * m, n_exp, L), complex)
+    A[:m, :m] = np.moveaxis(m_dd[:, a_idx], 0, 2) / rms**2
+    A[:m, m:] = np.moveaxis(m_d[:, a_idx], 0, 2) / rms
+    A[m:, :m] = np.conj(np.swapaxes(A[:m, m:], 0, 1))
+    A[m:, m:] = m_1[a_idx][:, :, None, None]
+    rhs = np.zeros((2 * m, C + 1, n_exp, L), complex)
+    rhs[:m, :C] = np.moveaxis(m_dz, (0, 1), (2, 1)) / rms
+    rhs[m:, :C] = np.moveaxis(m_z, (0, 1), (2, 1))
+    rhs[0, C] = 1.0  # e_0: the first column of A^-1 gives the variance factor
+    X = _chol_solve(A, rhs)  # (p, C+1, n_exp, L)
+    theta = X[:, :C]
+    # Residual covariance: sum_w conj(E_c) E_d = Z^H Z - b^H theta.
+    iu, ju = np.triu_indices(C)
+    prod = np.conj(Zx[:, iu]) * Zx[:, ju]  # (n_exp, C(C+1)/2, L + 2n)
+    csum = np.cumsum(prod, axis=-1)
+    w = 2 * n + 1
+    win = csum[..., w - 1 :].copy()
+    win[..., 1:] -= csum[..., : -w]
+    ehe = np.empty((C, C, n_exp, L), complex)  # window sums of conj(E_c) E_d
+    ehe[iu, ju] = np.moveaxis(win, 1, 0)
+    ehe[ju, iu] = np.conj(ehe[iu, ju])
+    rhs_c = np.conj(rhs[:, :C])
+    for s in range(2 * m):  # minus b^H theta
+        ehe -= rhs_c[s][:, None] * theta[s][None, :]
+    factor = X[0, C].real / rms**2  # [(K^H K)^-1]_00 in the original coordinates
+    sigma = np.conj(ehe) / settings.dof  # E[V_c V_d^*], (C, C, n_exp, L)
+    Q = sigma * factor
+    G = np.moveaxis(theta[0], 0, 1) / rms[:, None]  # (n_exp, C, L)
+    T = np.moveaxis(theta[m], 0, 1)
+    sigma2 = np.maximum(np.einsum("cceL->ecL", sigma).real, 0.0)
+    return G, T, Q, sigma2
+
+
+def _chol_solve(A: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """Solve A X = B for stacked Hermitian positive semi-definite A (p, p, ...), B (p, m, ...).
+
+    Cholesky vectorised over the trailing stack axes (loops over p only): numpy's stacked
+    ``solve`` costs 10-50 us per small matrix. A pivot below 1e-12 of its diagonal (a
+    dependent column, e.g. no excitation in the window) gives that unknown 0."""
+    p = A.shape[0]
+    L = np.zeros_like(A)
+    inv_diag = np.empty((p,) + A.shape[2:])
+    for j in range(p):
+        s = A[j, j].real.copy()
+        for k in range(j):
+            s -= L[j, k].real ** 2 + L[j, k].imag ** 2
+        ok = s > 1e-12 * np.abs(A[j, j].real)
+        inv_diag[j] = np.where(ok, 1.0 / np.sqrt(np.where(ok, s, 1.0)), 0.0)
+        L[j, j] = np.where(ok, np.sqrt(np.where(ok, s, 1.0)), 0.0)
+        for i in range(j + 1, p):
+            acc = A[i, j].copy()
+            for k in range(j):
+                acc -= L[i, k] * np.conj(L[j, k])
+            L[i, j] = acc * inv_diag[j]
+    X = B.copy()
+    for i in range(p):  # forward: L Y = B
+        for k in range(i):
+            X[i] -= L[i, k][None] * X[k]
+        X[i] *= inv_diag[i][None]
+    for i in range(p - 1, -1, -1):  # backward: L^H X = Y
+        for k in range(i + 1, p):
+            X[i] -= np.conj(L[k, i])[None] * X[k]
+        X[i] *= inv_diag[i][None]
+    return X
+
+
+def _lrm_block(Dw, Zw, n: int, settings: LocalSettings):
+    """LRM on gathered windows Dw (n_exp, W, L), Zw (n_exp, C, W, L), batch axes last."""
+    R, Ra = int(settings.degree), int(settings.den_degree)
+    m = R + 1
+    n_exp, C, W, L = Zw.shape
+    P = _powers(n, max(m, Ra + 1))
+    rms = np.sqrt(np.mean(np.abs(Dw) ** 2, axis=1))  # (n_exp, L)
+    rms = np.where(rms > 0, rms, 1.0)
+    Dn = Dw / rms[:, None]
+    p = 2 * m + Ra
+    K = np.empty((p, W, n_exp, C, L), complex)
+    for s in range(m):
+        K[s] = (P[:, s, None, None] * Dn.transpose(1, 0, 2))[:, :, None, :]
+        K[m + s] = P[:, s, None, None, None]
+    Zt = Zw.transpose(2, 0, 1, 3)  # (W, n_exp, C, L)
+    for s in range(Ra):
+        K[2 * m + s] = -P[:, s + 1, None, None, None] * Zt
+    K = K.reshape(p, W, -1)
+    z = Zt.reshape(W, -1)
+    M = _ls_operator(K)  # (p, W, B)
+    theta = np.einsum("swb,wb->sb", M, z)  # (p, B)
+    A = 1.0 + np.einsum("ws,sb->wb", P[:, 1 : Ra + 1], theta[2 * m :])  # (W, B)
+    e = z - np.einsum("swb,sb->wb", K, theta)  # equation error A V
+    # The equation error is A V (projected); the LS shrinks |A| towards the noise, so e/A
+    # over-weights the window points where |A| is small. Normalise by the window's RMS
+    # of A instead (checked against Monte-Carlo scatter in tests/test_local.py).
+    eps = e / np.sqrt(np.mean(np.abs(A) ** 2, axis=0))
+    g = M[0] * A  # delta G = sum_w g V
+    eps = eps.reshape(W, n_exp, C, L)
+    g = g.reshape(W, n_exp, C, L)
+    sigma = np.einsum("wecl,wedl->cdel", eps, np.conj(eps)) / settings.dof
+    gg = np.einsum("wecl,wedl->cdel", g, np.conj(g))
+    Q = sigma * gg / rms**2
+    G = theta[0].reshape(n_exp, C, L) / rms[:, None]
+    T = theta[m].reshape(n_exp, C, L)
+    sigma2 = np.einsum("ccel->ecl", sigma).real
+    return G, T, Q, sigma2
+
+
+def _ls_operator(K: np.ndarray) -> np.ndarray:
+    """``(K^H K)^-1 K^H`` for stacked regressors K (p, W, B): the LS solution operator.
+
+    Returned as (p, W, B). Computed through a QR factorisation by modified Gram-Schmidt
+    with one re-orthogonalisation pass, vectorised over the stack axis B (the loops run
+    over the p columns only; numpy's stacked ``qr``/``solve`` cost 10-50 us per tiny
+    matrix, seconds for 10^5 lines). The condition number of K is not squared as with
+    the normal equations (LRM regressors contain Z and are much worse conditioned than
+    LPM's). A column whose part independent of the previous ones is below 1e-6 of its
+    norm gets a zero coefficient: where G and T are locally polynomial, LRM's
+    denominator is not identifiable and would otherwise amplify rounding (noise-free loop:
+    3e-5 error with 1e-10, 1e-8 with 1e-6), and a window without excitation gives G = 0
+    instead of an exception.
+    """
+    p = K.shape[0]
+    Q = np.empty_like(K)
+    R = np.zeros((p, p) + K.shape[2:], complex)
+    for j in range(p):
+        v = K[j].copy()
+        norm0 = np.sqrt(np.sum(v.real**2 + v.imag**2, axis=0))
+        for _ in range(2):  # Gram-Schmidt twice is enough (Giraud et al. 2005)
+            for i in range(j):
+                rij = np.sum(np.conj(Q[i]) * v, axis=0)
+                v -= rij[None] * Q[i]
+                R[i, j] += rij
+        rjj = np.sqrt(np.sum(v.real**2 + v.imag**2, axis=0))
+        rjj = np.where(rjj > 1e-6 * norm0, rjj, np.inf)  # dependent column: coefficient 0
+        Q[j] = v / rjj[None]
+        R[j, j] = rjj
+    M = np.conj(Q)  # back substitution R M = Q^H, rows overwritten from the last
+    for i in range(p - 1, -1, -1):
+        for j in range(i + 1, p):
+            M[i] -= R[i, j][None] * M[j]
+        M[i] /= R[i, i][None]
+    return M
+
+
+def local_frf(
+    d: np.ndarray,
+    u: np.ndarray,
+    y: np.ndarray,
+    fs_hz: float,
+    order: np.ndarray,
+    method: str,
+    settings: LocalSettings | None = None,
+    multisine: Any = None,
+    band_hz: tuple[float, float] | None = None,
+    label: str = "",
+) -> tuple[Any, ...]:
+    """S, PS, H, coherence and var(H) from the local fits (called by ``estimate_frf``).
+
+    Parameters
+    ----------
+    d : ndarray, shape (n_exp, N)
+    u : ndarray, shape (n_exp, N, n_in)
+    y : ndarray, shape (n_exp, N, n_out)
+    fs_hz : float
+        Sample rate, Hz.
+    order : ndarray of int, shape (n_exp,)
+        Experiment order that puts the experiment exciting input j in position j.
+    method : {"lpm", "lrm"}
+    settings : LocalSettings, optional
+        Default ``LocalSettings(method)``; its method must be ``method``.
+    multisine : None
+        Must be None (the local methods take the whole, non-periodic record).
+    band_hz : (float, float), optional
+        Estimate only the lines in this band (Hz).
+    label : str
+        Prefix for error messages.
+
+    Returns
+    -------
+    freq_hz (F,), S (n_in, n_in, F), PS (n_out, n_in, F), coherence (n_out, n_in, F),
+    H (n_out, n_in, F), var_H (n_out, n_in, F), extras (dict of the transient terms
+    ``transient_u`` (n_in, n_in, F) and ``transient_y`` (n_out, n_in, F), laid out like S
+    and PS: channel x experiment).
+    """
+
+    settings = LocalSettings(method) if settings is None else settings
+    if settings.method != method:
+        raise FrfidError(f"local settings are for {settings.method!r}, method is {method!r}")
+    if multisine is not None:
+        raise FrfidError(
+            f"{method}: expects a non-periodic record (noise excitation); a multisine is"
+            " estimated leakage-free on its excited lines by method 'welch' (periods averaged)"
+        )
+    n_in, n_out = u.shape[2], y.shape[2]
+    n_samples = d.shape[1]
+    line_range = None
+    if band_hz is not None:
+        lo, hi = band_hz
+        line_range = (int(np.ceil(lo * n_samples / fs_hz)), int(np.floor(hi * n_samples / fs_hz)))
+    z = np.concatenate([u, y], axis=2).transpose(0, 2, 1)[order]  # (exp, C, N)
+    parts = [
+        _closed_loop_block(block, n_in, n_out)
+        for block in _fit_blocks(d[order], z, settings, line_range, label)
+    ]
+    lines = np.concatenate([p[0] for p in parts])
+    S, PS, coh, H, var, t_u, t_y = (
+        np.concatenate([p[i] for p in parts], axis=-1) for i in range(1, 8)
+    )
+    extras = {"transient_u": t_u, "transient_y": t_y}
+    return lines * fs_hz / n_samples, S, PS, coh, H, var, extras
+
+
+def _closed_loop_block(block, n_in: int, n_out: int):
+    """S, PS, coherence, H, var(H), transients on one block of lines (see local_frf)."""
+    from frfid.measure.estimate import _solve_right  # shared H = PS S^-1 per line
+
+    lines, G, T, Q, sigma2, power_d = block
+    S = G[:, :n_in].transpose(1, 0, 2)
+    PS = G[:, n_in:].transpose(1, 0, 2)
+    H = _solve_right(PS, S)
+    explained = np.abs(G[:, n_in:]) ** 2 * power_d[:, None]  # (exp, n_out, F)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        coh = explained / (explained + sigma2[:, n_in:])
+    coh = np.nan_to_num(np.clip(coh, 0.0, 1.0)).transpose(1, 0, 2)
+    # w_i = [-H_i:, e_i] over the channels (u, y): the residual y_i - H_i: u.
+    C = n_in + n_out
+    W = np.zeros((n_out, C, lines.size), complex)
+    W[:, :n_in] = -H
+    W[np.arange(n_out), n_in + np.arange(n_out)] = 1.0
+    quad = np.zeros((n_out,) + Q.shape[2:])  # (n_out, exp, F)
+    for c in range(C):
+        for e in range(C):
+            quad += (W[:, c, None] * np.conj(W[:, e, None]) * Q[c, e][None]).real
+    quad = quad.transpose(1, 0, 2)  # (exp, n_out, F)
+    Sinv = np.linalg.inv(S.transpose(2, 0, 1)).transpose(1, 2, 0)
+    var = np.einsum("kif,kjf->ijf", np.maximum(quad, 0.0), np.abs(Sinv) ** 2)
+    t_u = T[:, :n_in].transpose(1, 0, 2)
+    t_y = T[:, n_in:].transpose(1, 0, 2)
+    return lines, S, PS, coh, H, var, t_u, t_y

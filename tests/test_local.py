@@ -1,0 +1,242 @@
+"""Tests of the local polynomial / rational FRF estimators (frfid.measure.local).
+
+Independent truths: the exact FRF of a discrete loop simulated with scipy.signal.lfilter
+(closed-form polynomials), the rig's exact sampled FRF (``sampled_true_frf``) and
+Monte-Carlo scatter over seeds.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import h5py
+import numpy as np
+import pytest
+from scipy import signal
+from typer.testing import CliRunner
+
+from frfid.errors import FrfidError
+from frfid.measure.estimate import estimate_frf
+from frfid.measure.excitation import ExcitationSpec
+from frfid.measure.local import LocalSettings, check_local_length, local_fit
+from frfid.measure.rig import controller_frf, sampled_true_frf, simulate_rig
+from frfid.robots import load_robot
+from frfid_cli.app import app
+
+FS = 1000.0
+
+
+def _loop():
+    """A discrete SISO loop: plant K/(s (s/w + 1)) (ZOH), PD-like controller (Tustin)."""
+    numh, denh, _ = signal.cont2discrete(([40.0], [1 / 60.0, 1.0, 0.0]), 1 / FS, "zoh")
+    numh, denh = np.squeeze(numh), np.squeeze(denh)
+    numc, denc, _ = signal.cont2discrete(([0.02, 1.0], [0.002, 1.0]), 1 / FS, "bilinear")
+    numc, denc = np.squeeze(numc), np.squeeze(denc)
+    char = np.polyadd(np.polymul(denc, denh), np.polymul(numc, numh))  # 1 + C H, times dens
+
+    def tf(num):  # polymul drops leading zeros: pad back, as powers of z^-1 for lfilter
+        return np.concatenate([np.zeros(char.size - num.size), num]), char
+
+    return {
+        "S": tf(np.polymul(denc, denh)),
+        "PS": tf(np.polymul(numh, denc)),
+        "SC": tf(np.polymul(numc, denh)),
+        "H": (numh, denh),
+    }
+
+
+def _freqz(tf, f_hz):
+    return signal.freqz(tf[0], tf[1], worN=f_hz, fs=FS)[1]
+
+
+def _closed_loop(d, e=None):
+    """u, y of the loop u = d - C y_m, y_m = H u + e (e: sensor noise), from rest."""
+    sys = _loop()
+    u = signal.lfilter(*sys["S"], d)
+    y = signal.lfilter(*sys["PS"], d)
+    if e is not None:
+        u = u - signal.lfilter(*sys["SC"], e)
+        y = y + signal.lfilter(*sys["S"], e)
+    return u, y
+
+
+@pytest.mark.parametrize("method", ["lpm", "lrm"])
+def test_noise_free_loop_recovers_the_exact_frf(method):
+    """Noise-free closed loop, noise excitation, 80 s: H = PS/S to 1e-6 in the band."""
+    rng = np.random.default_rng(3)
+    d = rng.standard_normal(80_000)
+    u, y = _closed_loop(d)
+    frf = estimate_frf(d[None], u[None, :, None], y[None, :, None], FS, method=method,
+                       band_hz=(5.0, 450.0))
+    truth = _freqz(_loop()["H"], frf.freq_hz)
+    err = np.abs(frf.H[0, 0] / truth - 1)
+    assert err.max() < 1e-6, err.max()
+    s_true = _freqz(_loop()["S"], frf.freq_hz)
+    assert np.abs(frf.S[0, 0] - s_true).max() < 1e-6
+    assert frf.extras["transient_y"].shape == frf.H.shape
+
+
+def test_rig_without_imperfections_matches_sampled_true_frf():
+    """The built-in slave, linear (imperfections off), 10 s at 4 kHz, 3x3 both routes."""
+    robot = load_robot("slave")
+    exp = simulate_rig(robot, ExcitationSpec(), 4000.0, 10.0, seed=2, imperfections=False)
+    errs = {}
+    for method in ("lpm", "lrm"):
+        frf = estimate_frf(exp.d, exp.u, exp.y, exp.fs_hz, excited=exp.excited, method=method,
+                           controller_frf=controller_frf(robot, exp.fs_hz), band_hz=(2, 150))
+        truth = sampled_true_frf(robot, frf.freq_hz, exp.fs_hz)
+        diag = np.array([np.abs(frf.H[i, i] / truth[i, i] - 1) for i in range(3)])
+        sens = np.array([np.abs(frf.H_sens[i, i] / truth[i, i] - 1) for i in range(3)])
+        off = np.abs(frf.H - truth).max() / np.abs(truth).max()
+        errs[method] = (diag.max(), sens.max(), off)
+    # 0.1 Hz lines: LPM's polynomial error near the slow closed-loop poles (~1 Hz) is
+    # 6e-3 at 2 Hz; LRM models them (measured 7e-5 with its default 25-line window, 9e-6
+    # with 13 lines).
+    assert errs["lpm"][0] < 1e-2 and errs["lpm"][1] < 1e-2, errs
+    assert errs["lrm"][0] < 2e-4 and errs["lrm"][1] < 2e-4, errs
+    assert errs["lpm"][2] < 2e-3 and errs["lrm"][2] < 2e-4, errs
+
+
+def test_transient_of_a_periodic_input_is_removed_where_welch_leaks():
+    """A multisine applied from rest, record of 10.5 periods (not periodic, transient in).
+
+    LPM models the transient term T(k) and recovers H; Welch's segments see leakage of
+    the transient and of the non-integer periods (median error 3e-3, measured)."""
+    rng = np.random.default_rng(0)
+    period = 1000
+    spec = np.zeros(period // 2 + 1, complex)
+    spec[2:400] = np.exp(2j * np.pi * rng.random(398))
+    one = np.fft.irfft(spec, period)
+    d = np.tile(one, 11)[:10_500]
+    u, y = _closed_loop(d)
+    band = (5.0, 350.0)
+    lpm = estimate_frf(d[None], u[None, :, None], y[None, :, None], FS, method="lpm",
+                       band_hz=band)
+    welch = estimate_frf(d[None], u[None, :, None], y[None, :, None], FS, band_hz=band)
+    err_lpm = np.abs(lpm.H[0, 0] / _freqz(_loop()["H"], lpm.freq_hz) - 1)
+    err_w = np.abs(welch.H[0, 0] / _freqz(_loop()["H"], welch.freq_hz) - 1)
+    # On the multisine's own lines (every 1 Hz) D is strong: exact to rounding. Between
+    # them D is only the leakage of the non-integer record, so T's small approximation
+    # error is divided by a small D (median 7e-7 over all lines, measured).
+    harmonic = np.abs(lpm.freq_hz - np.round(lpm.freq_hz)) < 1e-9
+    assert np.median(err_lpm[harmonic]) < 1e-9, np.median(err_lpm[harmonic])
+    assert np.median(err_lpm) < 1e-5, np.median(err_lpm)
+    assert np.median(err_w) > 100 * np.median(err_lpm), (np.median(err_w), np.median(err_lpm))
+    assert np.abs(lpm.extras["transient_y"]).max() > 0  # the transient was there
+
+
+@pytest.mark.parametrize("method", ["lpm", "lrm"])
+def test_std_agrees_with_monte_carlo_scatter(method):
+    """H_std against the scatter over 40 seeds; closed loop with sensor noise (noise on
+    u and y correlated by the feedback). 40 runs give the variance per line to ~16 %; the
+    median over ~1000 coherent lines is good to a few percent, so 0.8-1.25 holds for a
+    right formula and fails for a wrong dof count (LPM: 3 instead of 9 lines: x3)."""
+    runs, std2 = [], []
+    for seed in range(40):
+        rng = np.random.default_rng(seed)
+        d = rng.standard_normal(4000)
+        u, y = _closed_loop(d, 0.02 * rng.standard_normal(4000))
+        frf = estimate_frf(d[None], u[None, :, None], y[None, :, None], FS, method=method,
+                           band_hz=(5.0, 300.0))
+        runs.append(frf.H[0, 0])
+        std2.append(frf.H_std[0, 0] ** 2)
+    runs = np.array(runs)
+    emp = np.mean(np.abs(runs - runs.mean(axis=0)) ** 2, axis=0) * 40 / 39
+    coherent = frf.coherence[0, 0] > 0.5
+    ratio = np.median(emp[coherent] / np.mean(std2, axis=0)[coherent])
+    assert 0.8 < ratio < 1.25, ratio
+
+
+def test_local_fit_recovers_an_fir_filter_exactly():
+    rng = np.random.default_rng(0)
+    d = rng.standard_normal((1, 3000))
+    z = np.convolve(d[0], [1.0, 0.5, -0.25])[:3000][None, None]
+    errors = []
+    for s in (LocalSettings("lpm", degree=1), LocalSettings("lpm"), LocalSettings("lrm")):
+        res = local_fit(d, z, s)
+        zk = np.exp(-2j * np.pi * res.lines / 3000)
+        errors.append(np.abs(res.G[0, 0] - (1 + 0.5 * zk - 0.25 * zk**2)).max())
+    # the leakage error falls with the degree as (window / N)^(R + 1)
+    assert errors[0] < 1e-4 and errors[1] < 1e-7 and errors[2] < 1e-7, errors
+
+
+def test_bad_settings_and_short_records_are_one_line_errors():
+    with pytest.raises(FrfidError, match="needs 8 unknowns"):
+        LocalSettings("lpm", degree=3, half_width=3)
+    with pytest.raises(FrfidError, match="expected 'lpm' or 'lrm'"):
+        LocalSettings("spline")
+    with pytest.raises(FrfidError, match="too short for the local bandwidth"):
+        check_local_length(1000, 1000.0, (0.1, 2.0), LocalSettings("lpm"))
+    rng = np.random.default_rng(1)
+    d = rng.standard_normal((1, 15))
+    with pytest.raises(FrfidError, match="record too short for the local bandwidth"):
+        estimate_frf(d, d[:, :, None], d[:, :, None], FS, method="lpm")
+    with pytest.raises(FrfidError, match="method: expected"):
+        estimate_frf(d, d[:, :, None], d[:, :, None], FS, method="spline")
+
+
+runner = CliRunner()
+
+
+def _user_error(result, fragment):
+    assert result.exit_code == 2, (result.exit_code, result.stdout, result.stderr)
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("frfid: error: "), result.stderr
+    assert fragment in lines[0], lines[0]
+
+
+def test_cli_lpm_file_then_fit_and_tune(tmp_path):
+    """--estimator lpm writes the usual /frf plus the transients; fit and tune run on it."""
+    out = tmp_path / "s.h5"
+    res = runner.invoke(app, ["measure", "--robot", "slave", "--estimator", "lpm",
+                              "--duration", "8", "--out", str(out)])
+    assert res.exit_code == 0, res.stdout + res.stderr
+    with h5py.File(out) as f:
+        g = f["frf"]
+        assert g.attrs["method"] == "lpm" and g.attrs["half_width"] == 4
+        assert g["transient_y"].shape == g["H"].shape
+        assert g["transient_y"].attrs["units"].startswith("rad")
+    for cmd in (["fit", str(out)], ["tune", str(out)]):
+        res = runner.invoke(app, cmd)
+        assert res.exit_code == 0, (cmd, res.stdout, res.stderr)
+    with h5py.File(out) as f:
+        assert "fit/joint1" in f and "tune/joint1" in f
+
+
+def test_cli_bad_local_options(tmp_path):
+    out = tmp_path / "x.h5"
+    base = ["measure", "--robot", "slave", "--out", str(out), "--fs", "1000"]
+    _user_error(runner.invoke(app, [*base, "--estimator", "lpm", "--duration", "0.01"]),
+                "too short for the local bandwidth")
+    _user_error(runner.invoke(app, [*base, "--estimator", "lpm", "--degree", "6",
+                                    "--half-width", "4"]), "--degree")
+    _user_error(runner.invoke(app, [*base, "--estimator", "lrm", "--excitation-kind",
+                                    "multisine", "--duration", "4"]), "--estimator lrm")
+    assert not out.exists()
+
+
+def test_master_modes_lrm_far_below_welch_on_ten_seconds():
+    """Built-in master, 10 s per joint, friction and quantisation off (sensor noise on):
+    RMS relative error of H_jj within +-20 % of each joint's resonance. Welch's 2 s
+    segments (0.49 Hz lines) are biased at the zeta 0.03 modes; LRM models them.
+    Measured (seed 0): Welch 2.6/4.8/3.6 %, LRM 0.21/0.08/0.08 % (12-58x); asserted
+    >= 8x on every joint and >= 20x on the median joint. With the robot's friction both
+    sit on its best-linear-approximation shift (~1 %): see bench/bench_local.py."""
+    base = load_robot("master")
+    robot = dataclasses.replace(base, joints=tuple(
+        dataclasses.replace(j, coulomb_nm=0.0, encoder_counts_per_rev=2**60, saturation_nm=1e9)
+        for j in base.joints
+    ))
+    exp = simulate_rig(robot, ExcitationSpec(), 4000.0, 10.0, seed=0)
+    rms = {}
+    for method in ("welch", "lrm"):
+        frf = estimate_frf(exp.d, exp.u, exp.y, exp.fs_hz, excited=exp.excited, method=method,
+                           band_hz=(15.0, 80.0))
+        truth = sampled_true_frf(robot, frf.freq_hz, exp.fs_hz)
+        out = []
+        for j, joint in enumerate(robot.joints):
+            near = np.abs(frf.freq_hz / joint.flex.resonance_hz - 1) <= 0.2
+            out.append(np.sqrt(np.mean(np.abs(frf.H[j, j, near] / truth[j, j, near] - 1) ** 2)))
+        rms[method] = np.array(out)
+    ratio = rms["welch"] / rms["lrm"]
+    assert np.all(ratio >= 8) and np.median(ratio) >= 20, (rms, ratio)
