@@ -139,6 +139,8 @@ def tune(
     from frfid.tune.store import existing_tunes, read_joint_plants, write_tunes
 
     with user_errors():
+        if plot is not None and plot.exists() and not plot.is_dir():
+            raise FrfidError(f"--plot {plot}: is a file; expected a folder for the PNG files")
         path = stage_file(file, robot)
         if not path.exists():
             raise FrfidError(f"{path}: file not found (make it with frfid measure, then"

@@ -83,6 +83,88 @@ def check_file(f: h5py.File, path: str | Path) -> None:
         size = 0
     limit = min(MAX_DATASET_BYTES, max(SPARSE_FACTOR * size, _SPARSE_FLOOR_BYTES))
     _walk(f, path, limit, set(), [0], 0)
+    _check_schema(f, path)
+
+
+# What the stages read, checked for type before any stage uses it (docs/FORMAT.md).
+_GROUPS = ("experiment", "frf", "fit", "tune", "controller")
+_JSON_ATTRS = {"settings": dict, "excitation": dict, "params": dict, "skipped": dict,
+               "gain_margins": dict, "chain": dict, "metrics": dict, "diagnostics": dict,
+               "request": dict, "band": list, "above_band": dict}
+_POSITIVE_ATTRS = ("fs", "bandwidth", "dt")
+_NUMBER_ATTRS = ("duration", "crossover_hz", "phase_margin", "phase_margin_target",
+                 "modulus_margin", "closed_loop_bandwidth_hz", "are", "mre", "chi2",
+                 "delay_s", "known_delay_s", "resolution_hz", "overlap")
+_POLY_DATASETS = ("num", "den", "num_d", "den_d")
+
+
+def _check_schema(f: h5py.File, path: Path) -> None:
+    for name in _GROUPS:
+        if name in f and not isinstance(f[name], h5py.Group):
+            raise FrfidError(f"{path}: /{name}: expected a group, got a dataset")
+    if "robot" in f:
+        _check_robot_text(f["robot"], path)
+    for name in _GROUPS:
+        if name not in f:
+            continue
+        g = f[name]
+        _check_attrs(g, path)
+        for member in g.values():
+            if isinstance(member, h5py.Group):
+                _check_attrs(member, path)
+                if name in ("fit", "tune", "controller"):
+                    for key in _POLY_DATASETS:
+                        if key in member:
+                            read_array(member, key, ndim=1)
+
+
+def _check_robot_text(obj: Any, path: Path) -> None:
+    import tomllib
+
+    if not isinstance(obj, h5py.Dataset) or obj.shape != () or obj.dtype.kind not in "OSU":
+        raise FrfidError(f"{path}: /robot: expected the robot description as one string")
+    raw = obj[()]
+    try:
+        text = raw.decode() if isinstance(raw, bytes) else str(raw)
+        tomllib.loads(text)
+    except (UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
+        raise FrfidError(f"{path}: /robot: not a robot description (TOML: {exc})") from None
+
+
+def _check_attrs(g: h5py.Group, path: Path) -> None:
+    import json
+
+    for key in g.attrs:
+        where = f"{path}: {g.name}.attrs[{key!r}]"
+        if key in _POSITIVE_ATTRS:
+            value = g.attrs[key]
+            if key == "fs" and g.name.startswith("/controller"):
+                if not _is_real(value):  # NaN: the controller was continuous
+                    raise FrfidError(f"{where}: expected a number, got {_short(value)}")
+                continue
+            attr_float(g, key, positive=True)
+        elif key in _NUMBER_ATTRS:
+            if not _is_real(g.attrs[key]):
+                raise FrfidError(f"{where}: expected a number, got {_short(g.attrs[key])}")
+        elif key in _JSON_ATTRS:
+            raw = g.attrs[key]
+            if isinstance(raw, bytes):
+                raw = raw.decode(errors="replace")
+            if not isinstance(raw, str):
+                continue  # a plain numeric attr of that name (e.g. a 2-element band)
+            try:
+                value = json.loads(raw)
+            except (json.JSONDecodeError, RecursionError) as exc:
+                raise FrfidError(f"{where}: not valid JSON ({exc})") from None
+            want = _JSON_ATTRS[key]
+            if value is not None and not isinstance(value, want):
+                kind = "object" if want is dict else "array"
+                raise FrfidError(f"{where}: expected a JSON {kind}, got {_short(value)}")
+
+
+def _is_real(value: Any) -> bool:
+    arr = np.asarray(value)
+    return arr.size == 1 and arr.dtype.kind in "biuf"
 
 
 def _walk(g: h5py.Group, path: Path, limit: int, seen: set[int], count: list[int],

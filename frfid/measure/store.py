@@ -265,6 +265,10 @@ def _checked_arrays(
         )
     if len(excited) != n_exp or len(set(excited)) != n_exp or min(excited) < 0:
         raise FrfidError(f"record: excited: expected {n_exp} distinct joint indices, got {excited}")
+    for name, x in (("t", t), ("d", d), ("u", u), ("y", y)):
+        if not np.all(np.isfinite(x)):  # an overflowing rig or record: never stored
+            raise FrfidError(f"record: {name}: non-finite samples (the experiment diverged or"
+                             " overflowed); nothing was written")
     return t, d, u, y, excited
 
 

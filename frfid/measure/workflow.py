@@ -62,6 +62,8 @@ __all__ = [
 ]
 
 DEFAULT_SPECTRAL = SpectralSettings()
+#: Largest RMS of the injected torque, N m (far above any actuator's saturation).
+MAX_RMS_NM = 1e6
 ROUTE_NOTES = {
     "H": "PS S^-1 (spectra with the excitation as the common reference)",
     "H_sens": "C^-1 (S^-1 - I), C the discrete (Tustin) controllers that ran",
@@ -170,6 +172,10 @@ def bla_settings(realisations: int | None, periods: int | None) -> BLASettings |
 
 def excitation_spec(**kw: Any) -> ExcitationSpec:
     """Validated excitation settings (see :class:`frfid.measure.excitation.ExcitationSpec`)."""
+    if kw.get("rms_nm") is not None:
+        check_finite_range(kw["rms_nm"], "--amplitude", 0.0, MAX_RMS_NM, "N m", lo_open=True)
+    if kw.get("period_s") is not None:
+        check_finite_range(kw["period_s"], "--period", 0.0, 1e6, "s", lo_open=True)
     try:
         return ExcitationSpec(**kw)
     except FrfidError as exc:
