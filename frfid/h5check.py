@@ -320,7 +320,7 @@ def read_array(
     arr = ds[()]
     arr = np.asarray(arr)
     if finite and arr.dtype.kind in "fc" and not np.all(np.isfinite(arr)):
-        raise FrfidError(f"{where}: expected finite values (found NaN or inf)")
+        raise FrfidError(f"{where}: expected a finite array (found NaN or inf)")
     return arr
 
 

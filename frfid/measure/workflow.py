@@ -172,10 +172,9 @@ def bla_settings(realisations: int | None, periods: int | None) -> BLASettings |
 
 def excitation_spec(**kw: Any) -> ExcitationSpec:
     """Validated excitation settings (see :class:`frfid.measure.excitation.ExcitationSpec`)."""
-    if kw.get("rms_nm") is not None:
-        check_finite_range(kw["rms_nm"], "--amplitude", 0.0, MAX_RMS_NM, "N m", lo_open=True)
-    if kw.get("period_s") is not None:
-        check_finite_range(kw["period_s"], "--period", 0.0, 1e6, "s", lo_open=True)
+    rms = kw.get("rms_nm")
+    if isinstance(rms, int | float) and np.isfinite(rms) and rms > MAX_RMS_NM:
+        raise FrfidError(f"--amplitude {rms:g}: expected at most {MAX_RMS_NM:g} N m")
     try:
         return ExcitationSpec(**kw)
     except FrfidError as exc:
