@@ -469,13 +469,13 @@ def open_for_reading(path: str | Path) -> Iterator[h5py.File]:
         # HDF5's own flock is off: frfid never changes a file in place, and an update
         # holds its own exclusive lock on the target (see locked()).
         f = h5py.File(path, "r", locking=False)
-    except OSError:
-        raise FrfidError(f"{path}: not an HDF5 file") from None
+    except (OSError, RuntimeError, ValueError):
+        raise FrfidError(f"{path}: not an HDF5 file (or a corrupt one)") from None
     try:
-        check_file(f, path)
         try:
+            check_file(f, path)
             yield f
-        except (KeyError, ValueError, TypeError, IndexError, AttributeError,
+        except (KeyError, ValueError, TypeError, IndexError, AttributeError, RuntimeError,
                 json.JSONDecodeError, UnicodeDecodeError) as exc:
             raise FrfidError(f"{path}: malformed frfid file ({_brief(exc)})") from None
         except OSError as exc:

@@ -298,6 +298,9 @@ def _as_vector(a: np.ndarray) -> np.ndarray | None:
 
 
 def _rate_from_time(path: Path, name: str, t: np.ndarray) -> float:
+    if t.size < 2:
+        raise FrfidError(f"{path}: {name}: {t.size} sample(s); expected a record of at least"
+                         " 2 samples (a header row alone is no record)")
     dt = np.diff(t)
     if not np.all(np.isfinite(dt)) or np.any(dt <= 0):
         raise FrfidError(f"{path}: {name}: expected a strictly increasing time vector in s")
