@@ -5,7 +5,6 @@ Parsing, calling the library and printing only; the numerics live in :mod:`frfid
 
 from __future__ import annotations
 
-import json
 from enum import StrEnum
 from pathlib import Path
 from typing import Annotated, Any
@@ -401,20 +400,27 @@ def _num(value: float | None, fmt: str) -> str:
 
 
 def show(
-    file: Annotated[Path, typer.Argument(help="An frfid HDF5 file (measurement, fit, tune).")],
+    file: Annotated[Path, typer.Argument(
+        help="An frfid HDF5 file: a measurement (with /fit, /tune) or a results file.")],
     json_out: Annotated[
         bool, typer.Option("--json", help="Print the description as JSON.")
     ] = False,
 ) -> None:
-    """Summarise an frfid file: what it holds and from which settings."""
-    from frfid.measure.store import describe_file
+    """Summarise an frfid file: what it holds and from which settings.
+
+    Measurement files: robot, experiments and their request, the measurement
+    controllers, the FRF; /fit: models and quality; /tune: controller,
+    crossover, margins, step metrics, discrete coefficients. Results files:
+    the metrics table per environment. --json prints the same as JSON.
+    """
+    from frfid.describe import describe, summary_lines
 
     with user_errors():
-        info = describe_file(file)
+        info = describe(file)
     if json_out:
         print_json(info)
         return
-    for line in _describe_lines(info):
+    for line in summary_lines(info):
         console.print(line, highlight=False, markup=False, soft_wrap=True)
     from frfid.tune.store import sos_lines
 
@@ -422,126 +428,3 @@ def show(
         for line in sos_lines(file):
             console.print(line, highlight=False, markup=False, soft_wrap=True)
 
-
-def _describe_lines(info: dict[str, Any]) -> list[str]:
-    head = f"{info['file']}:"
-    if info.get("format") == "frfid":
-        head += f" frfid format {info.get('format_version')}"
-    else:
-        head += " HDF5 (no frfid root attrs)"
-    for key, label in (("robot", "robot"), ("created", "created"), ("frfid_version", "frfid")):
-        if key in info:
-            head += f", {label} {info[key]}"
-    lines = [head]
-    contents = info.get("contents", {})
-    order = ["robot", "experiment", "controller", "frf", "fit", "tune"]
-    groups = sorted(info.get("groups", []), key=lambda g: (order.index(g) if g in order else 99, g))
-    for group in groups:
-        entry = contents.get(group)
-        if group == "robot" and isinstance(entry, dict) and "chars" in entry:
-            text = entry.get("name") or "?"
-            if entry.get("description"):
-                text += f": {entry['description']}"
-            lines.append(f"/robot: {text}")
-        elif group == "experiment":
-            lines += _experiment_lines(entry)
-        elif group == "controller":
-            lines.append("/controller: measurement controller C(s) = num/den per joint")
-            for k, v in entry.items():
-                disc = f", discrete form at {v['fs_hz']:g} Hz" if "fs_hz" in v else ""
-                lines.append(f"    {k}: {_poly(v.get('num'))} / {_poly(v.get('den'))}{disc}")
-        elif group == "frf":
-            lines += _frf_lines(entry)
-        elif group == "fit" and isinstance(entry, dict) and "members" in entry:
-            lines += _fit_lines(entry)
-        else:
-            lines += _generic_lines(group, entry)
-    return lines
-
-
-def _experiment_lines(e: dict[str, Any]) -> list[str]:
-    joints = e.get("joints", [])
-    line = f"/experiment: {len(joints)} experiment(s), joint(s) {', '.join(map(str, joints))}"
-    if "samples" in e:
-        line += f"; {e['samples']} samples x {e.get('channels', '?')} channels"
-    if e.get("fs_hz") is not None:
-        line += f"; fs {e['fs_hz']:g} Hz, {e.get('duration_s', 0):g} s each"
-    out = [line, f"    excitation: {_kv(e.get('excitation') or {})}"]
-    extra = {k: v for k, v in e.items()
-             if k not in ("fs_hz", "duration_s", "joints", "excitation", "samples", "channels")}
-    if extra:
-        out.append(f"    {_kv(extra)}")
-    return out
-
-
-def _frf_lines(e: dict[str, Any]) -> list[str]:
-    shape = "x".join(str(s) for s in e.get("shape", [])) or "?"
-    line = f"/frf: {shape} FRF, {e.get('lines', '?')} lines"
-    if "freq_min_hz" in e:
-        line += f", {e['freq_min_hz']:.4g}..{e['freq_max_hz']:.4g} Hz"
-    out = [line, f"    datasets: {', '.join(e.get('datasets', []))}"]
-    settings = dict(e.get("settings") or {})
-    routes = settings.pop("routes", None)
-    out.append(f"    settings: {_kv(settings)}")
-    if isinstance(routes, dict):
-        out += [f"    {name}: {text}" for name, text in routes.items()]
-    for row in e.get("bla") or []:
-        out.append(f"    BLA {row['element']}: median std/|H| noise {row['noise_rel_median']:.2%},"
-                   f" nonlinear distortion {row['nonlinear_rel_median']:.2%}")
-    return out
-
-
-def _fit_lines(e: dict[str, Any]) -> list[str]:
-    """One line per fitted element: model, parameters +- std, band, weighting, quality."""
-    attrs = e.get("attrs") or {}
-    out = [f"/fit: {len(e['members'])} fitted element(s), created {attrs.get('created', '?')}"]
-    if attrs.get("settings"):
-        out.append(f"    settings: {_kv(attrs['settings'])}")
-    for name, sub in e["members"].items():
-        a = (sub.get("attrs") or {}) if isinstance(sub, dict) else {}
-        if "form" not in a:
-            out += _generic_lines(name, sub, "    ")
-            continue
-        params = " ".join(f"{k}={p['value']:.4g}±{p['std']:.2g}"
-                          for k, p in (a.get("params") or {}).items())
-        band = a.get("band") or [float("nan")] * 2
-        chi2 = a.get("chi2")
-        chi = "-" if chi2 is None or chi2 != chi2 else f"{chi2:.3g} ({a.get('verdict', '?')})"
-        out.append(
-            f"    {name}: {a['form']} (order {a.get('order', '?')}): {params}; band"
-            f" {band[0]:.3g}-{band[1]:.3g} Hz ({a.get('band_rule', '?')}), weighting"
-            f" {a.get('weighting', '?')}, ARE {a.get('are', float('nan')):.2%},"
-            f" MRE {a.get('mre', float('nan')):.2%}, chi2 {chi}"
-        )
-    for name, reason in (attrs.get("skipped") or {}).items():
-        out.append(f"    {name}: not fitted: {reason}")
-    return out
-
-
-def _generic_lines(name: str, e: Any, indent: str = "") -> list[str]:
-    if not isinstance(e, dict):
-        return [f"{indent}/{name}: {json.dumps(e, default=str)}"]
-    if "shape" in e and "dtype" in e:
-        return [f"{indent}/{name}: {tuple(e['shape'])} {e['dtype']}"]
-    out = [f"{indent}/{name}:"]
-    if "attrs" in e:
-        out.append(f"{indent}    {_kv(e['attrs'])}")
-    members = e.get("members")
-    if isinstance(members, dict):
-        for child, sub in members.items():
-            out += _generic_lines(child, sub, indent + "    ")
-    elif members:
-        out.append(f"{indent}    members: {', '.join(members)}")
-    return out
-
-
-def _kv(d: dict[str, Any]) -> str:
-    return " ".join(
-        f"{k}={v if isinstance(v, str) else json.dumps(v, default=str)}" for k, v in d.items()
-    )
-
-
-def _poly(coeffs: Any) -> str:
-    if not coeffs:
-        return "?"
-    return "[" + " ".join(f"{c:.4g}" for c in coeffs) + "]"

@@ -136,6 +136,7 @@ def tune(
     from frfid.tune.design import DesignSpec
     from frfid.tune.evaluate import tune_joint
     from frfid.tune.plots import plot_tune
+    from frfid.tune.step import step_metrics
     from frfid.tune.store import existing_tunes, read_joint_plants, write_tunes
 
     with user_errors():
@@ -172,7 +173,7 @@ def tune(
             "file": str(path),
             "saved": saved,
             "replaced": replaced,
-            "joints": [r.summary() for r in results],
+            "joints": [{**r.summary(), "step": step_metrics(r)} for r in results],
             "problems": problems,
             "plots": [str(p) for p in pngs],
         })
@@ -265,5 +266,10 @@ def _print_table(r: Any) -> None:
                           markup=False, highlight=False)
         for line in nd.log:
             console.print(f"  repair: {line}", markup=False, highlight=False)
+    from frfid.tune.step import step_line, step_metrics
+
+    step = step_metrics(r)
+    if step is not None:
+        console.print("  " + step_line(step), markup=False, highlight=False)
     if not d.feasible:
         console.print(f"  {d.message}", markup=False, highlight=False)

@@ -37,7 +37,10 @@ from frfid.fileformat import (
     write_root_attrs,
 )
 
-__all__ = ["ENVIRONMENTS", "RESULT_DATASETS", "StoredRun", "read_results", "write_results"]
+__all__ = [
+    "ENVIRONMENTS", "RESULT_DATASETS", "StoredRun", "describe_results", "read_results",
+    "write_results",
+]
 
 ENVIRONMENTS = ("impedance", "holonomic")
 
@@ -263,4 +266,65 @@ def read_results(path: str | Path) -> dict[str, StoredRun]:
             )
     if not out:
         raise FrfidError(f"{path}: no /impedance or /holonomic group")
+    return out
+
+
+#: metrics of the results summary: key in the metrics -> (label, unit)
+SUMMARY_METRICS: dict[str, tuple[str, str]] = {
+    "max_position_error_m": ("max |e_pos| master-slave", "m"),
+    "max_position_error_outside_m": ("max |e_pos| outside windows", "m"),
+    "max_orientation_error_rad": ("max |e_phi|", "rad"),
+    "max_force_error_n": ("max |e_F|", "N"),
+    "max_force_error_outside_n": ("max |e_F| outside windows", "N"),
+    "position_error_pct": ("max |e_pos| / trajectory", "%"),
+    "force_error_pct_outside": ("max |e_F| outside / peak F_d", "%"),
+    "operator_position_error_pct": ("operator max |e_opos| / trajectory", "%"),
+    "operator_force_error_pct": ("operator max |e_Fo| / peak F_d", "%"),
+}
+
+
+def describe_results(path: str | Path) -> dict[str, Any]:
+    """A JSON-ready summary of a results file (what ``frfid show`` prints).
+
+    Returns
+    -------
+    dict
+        ``scenario``, ``settings`` (plant, rate_hz, seed, inputs), and per environment
+        ``duration_s``, ``samples``, ``metrics`` (rows ``{"key", "label", "unit",
+        "value"}`` of :data:`SUMMARY_METRICS`), ``errors`` (the max/RMS table of every
+        error signal), ``penetration_m``, ``contacts_per_touch``, ``energy_drift_ok``.
+
+    Raises
+    ------
+    FrfidError
+        As :func:`read_results`.
+    """
+    path = Path(path)
+    runs = read_results(path)
+    with open_for_reading(path) as f:
+        scenario = f.attrs.get("scenario", "")
+        scenario = scenario.decode() if isinstance(scenario, bytes) else str(scenario)
+        settings = read_json_attr(f, "settings", {}) or {}
+    out: dict[str, Any] = {
+        "scenario": scenario,
+        "settings": {k: settings.get(k) for k in ("plant", "rate_hz", "seed", "window_s",
+                                                   "inputs", "scenario_source")},
+        "environments": {},
+    }
+    for env, run in runs.items():
+        m = run.metrics or {}
+        t = np.asarray(run.t)
+        out["environments"][env] = {
+            "duration_s": float(t[-1] - t[0]) if t.size else 0.0,
+            "samples": int(t.size),
+            "metrics": [
+                {"key": key, "label": label, "unit": unit, "value": m.get(key)}
+                for key, (label, unit) in SUMMARY_METRICS.items() if key in m
+            ],
+            "errors": m.get("errors", {}),
+            "penetration_m": m.get("penetration_m"),
+            "contacts_per_touch": m.get("contacts_per_touch"),
+            "one_contact_per_touch": m.get("one_contact_per_touch"),
+            "energy_drift_ok": (run.diagnostics or {}).get("energy_drift_ok"),
+        }
     return out

@@ -13,7 +13,9 @@ attrs ``dt`` (s), ``sos_prewarp_hz``, ``params`` (JSON: k in N m/rad; wz, wp, wi
 ``phase_margin_target`` (deg), ``gain_margins`` (JSON), ``peak_sensitivity_db`` (peak
 |S| = Ms, dB), ``modulus_margin`` (1/Ms, linear), ``closed_loop_bandwidth_hz``,
 ``designed_on``, ``feasible``, ``settings`` (JSON), ``margins`` (JSON: on the model
-and on the FRF), ``warnings`` (JSON), ``created``, ``frfid_version``, ``chain`` (JSON
+and on the FRF), ``warnings`` (JSON), ``step`` (JSON: closed-loop step metrics on
+the model, continuous and sampled, :mod:`frfid.tune.step`; null without a model; absent
+in older files), ``created``, ``frfid_version``, ``chain`` (JSON
 of :meth:`frfid.tune.chain.Chain.to_dict`: the controller as an ordered chain of
 elements, frequencies in Hz; ``num``/``den`` are its expansion) and ``origin``
 (``"designed"`` by ``frfid tune``, ``"shaped"`` by hand). Files written before the chain
@@ -50,12 +52,14 @@ from frfid.fileformat import (
 )
 from frfid.tune.chain import Chain, chain_from_params
 from frfid.tune.evaluate import JointPlant, TuneResult
+from frfid.tune.step import step_metrics
 from frfid.tune.structure import ControllerParams
 
 __all__ = [
     "DEFAULT_MIN_COHERENCE",
     "sos_lines",
     "TUNE_GROUP",
+    "describe_tunes",
     "existing_tunes",
     "read_joint_plants",
     "read_tunes",
@@ -226,6 +230,7 @@ def _write_one(g: h5py.Group, r: TuneResult, created: str, version: str) -> None
     write_json_attr(g, "margins", {"model": s["margins_model"], "frf": s["margins_frf"]})
     write_json_attr(g, "warnings", r.warnings)
     g.attrs["sos_prewarp_hz"] = float(sos.prewarp_hz)
+    write_json_attr(g, "step", step_metrics(r))
     g.attrs["chain"] = chain.to_json()
     g.attrs["origin"] = "designed"
     g.attrs["created"] = created
@@ -314,7 +319,7 @@ def read_tunes(path: str | Path) -> dict[str, dict[str, Any]]:
             if "sos" in g:
                 entry["sos"] = np.atleast_2d(np.asarray(g["sos"][()], dtype=float))
             for key, raw in g.attrs.items():
-                if key in ("params", "gain_margins", "settings", "margins", "warnings"):
+                if key in ("params", "gain_margins", "settings", "margins", "warnings", "step"):
                     entry[key] = read_json_attr(g, key)
                 else:
                     entry[key] = raw.decode() if isinstance(raw, bytes) else raw
@@ -387,4 +392,75 @@ def sos_lines(path: str | Path) -> list[str]:
             out.append(f"/tune/{name}/sos: C(z) as {len(sos)} second-order sections, Tustin at"
                        f" {1 / dt:g} Hz prewarped at {pw:.6g} Hz; rows b0 b1 b2 a0 a1 a2:")
             out += ["    " + " ".join(f"{v: .10g}" for v in row) for row in sos]
+
+
+def _num(value: Any) -> float | None:
+    """A stored scalar as float, NaN/missing as None."""
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        return None
+    return v if np.isfinite(v) else None
+
+
+def describe_tunes(path: str | Path) -> dict[str, dict[str, Any]]:
+    """A JSON-ready summary of every ``/tune/joint<k>`` (what ``frfid show`` prints).
+
+    Returns
+    -------
+    dict
+        Per joint: ``designed_on``, ``origin``, ``feasible``, ``bandwidth_hz`` (target),
+        ``crossover_hz``, ``phase_margin_deg`` (and ``_target_deg``, ``_sampled_deg``),
+        ``gain_margin_upper_db``, ``gain_margin_lower_db``, ``peak_sensitivity_db``
+        (Ms, the peak of |S|), ``modulus_margin`` (1/Ms), ``closed_loop_bandwidth_hz``, ``controller`` (``params`` with k in
+        N m/rad and the corner frequencies in Hz, ``chain`` as stored, continuous
+        ``num``/``den`` in s with s in rad/s), ``discrete`` (``dt`` s, ``rate_hz``,
+        ``num``/``den`` in z), ``step`` (:func:`frfid.tune.step.step_metrics`, or None)
+        and ``warnings``.
+
+    Raises
+    ------
+    FrfidError
+        Missing file or no ``/tune``.
+    """
+    out: dict[str, dict[str, Any]] = {}
+    for name, g in sorted(read_tunes(path).items(), key=lambda kv: kv[0]):
+        params = g.get("params") or {}
+        gm = g.get("gain_margins") or {}
+        dt = _num(g.get("dt"))
+        chain = g.get("chain")
+        out[name] = {
+            "designed_on": g.get("designed_on"),
+            "origin": g.get("origin"),
+            "feasible": bool(g.get("feasible", True)),
+            "bandwidth_hz": _num(g.get("bandwidth")),
+            "crossover_hz": _num(g.get("crossover_hz")),
+            "phase_margin_deg": _num(g.get("phase_margin")),
+            "phase_margin_target_deg": _num(g.get("phase_margin_target")),
+            "phase_margin_sampled_deg": _num(g.get("phase_margin_sampled")),
+            "gain_margin_upper_db": _num(gm.get("upper_db")),
+            "gain_margin_lower_db": _num(gm.get("lower_db")),
+            "peak_sensitivity_db": _num(g.get("peak_sensitivity_db")),
+            "modulus_margin": _num(g.get("modulus_margin")),
+            "closed_loop_bandwidth_hz": _num(g.get("closed_loop_bandwidth_hz")),
+            "controller": {
+                "params": {
+                    "k_nm_per_rad": _num(params.get("k")),
+                    **{f"f{key[1:]}_hz": (_num(params.get(key)) or 0.0) / (2 * np.pi)
+                       for key in ("wz", "wp", "wi", "wlp") if key in params},
+                },
+                "chain": chain.to_dict() if chain is not None else None,
+                "num": np.asarray(g["num"], float).tolist(),
+                "den": np.asarray(g["den"], float).tolist(),
+            },
+            "discrete": {
+                "dt_s": dt,
+                "rate_hz": 1.0 / dt if dt else None,
+                "method": "Tustin",
+                "num": np.asarray(g["num_d"], float).tolist(),
+                "den": np.asarray(g["den_d"], float).tolist(),
+            },
+            "step": g.get("step"),
+            "warnings": list(g.get("warnings") or []),
+        }
     return out

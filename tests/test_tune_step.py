@@ -1,0 +1,61 @@
+"""Closed-loop step metrics (frfid.tune.step) against analytic second-order results."""
+
+from __future__ import annotations
+
+import math
+
+import control
+import numpy as np
+import pytest
+
+from frfid.tune.step import closed_loop_step, step_line
+
+
+@pytest.mark.parametrize("zeta", [0.2, 0.4, 0.7])
+def test_second_order_overshoot_and_peak_time(zeta: float) -> None:
+    # P C = wn^2 / (s (s + 2 zeta wn)): T = wn^2 / (s^2 + 2 zeta wn s + wn^2)
+    wn = 2 * np.pi * 3.0
+    P = control.tf([wn**2], [1.0, 2 * zeta * wn, 0.0])
+    m = closed_loop_step(P, control.tf([1.0], [1.0]))
+    wd = wn * math.sqrt(1 - zeta**2)
+    assert m["overshoot_pct"] == pytest.approx(
+        100 * math.exp(-math.pi * zeta / math.sqrt(1 - zeta**2)), rel=2e-3)
+    assert m["peak_time_s"] == pytest.approx(math.pi / wd, rel=5e-3)
+    assert m["steady_state"] == pytest.approx(1.0, abs=1e-9)
+    # 2 % settling lies within one damped half-period of the envelope estimate
+    assert abs(m["settling_time_s"] - 4.0 / (zeta * wn)) < math.pi / wd
+
+
+def test_first_order_rise_time_and_sampled_loop() -> None:
+    # integrator plant, proportional C with crossover 2 Hz: T = 1/(tau s + 1)
+    wc = 2 * np.pi * 2.0
+    P, C = control.tf([1.0], [1.0, 0.0]), control.tf([wc], [1.0])
+    m = closed_loop_step(P, C)
+    assert m["overshoot_pct"] == pytest.approx(0.0, abs=1e-9)
+    assert m["rise_time_s"] == pytest.approx(math.log(9) / wc, rel=2e-3)
+    assert m["settling_time_s"] == pytest.approx(math.log(50) / wc, rel=2e-3)
+    dt = 1e-3
+    md = closed_loop_step(control.sample_system(P, dt, "zoh"), control.tf([wc], [1.0], dt))
+    assert md["rise_time_s"] == pytest.approx(m["rise_time_s"], abs=2 * dt)
+    assert "overshoot 0.0 %" in step_line({"continuous": m})
+
+
+def test_tuned_joint_stores_step_metrics(slave_h5, tmp_path) -> None:
+    import shutil
+
+    from frfid.simulate.inputs import fit_file, tune_file
+    from frfid.tune.store import read_joint_plants, read_tunes
+
+    path = shutil.copy(slave_h5, tmp_path / "slave.h5")
+    fit_file(path)
+    tune_file(path, 3.0)
+    tunes = read_tunes(path)
+    plants = read_joint_plants(path)
+    for plant in plants:
+        stored = tunes[plant.name]["step"]
+        # a second route to the same number: python-control on the stored polynomials
+        T = control.feedback(plant.model * tunes[plant.name]["controller"], 1)
+        info = control.step_info(T, np.linspace(0, 5.0, 20000))
+        assert stored["continuous"]["overshoot_pct"] == pytest.approx(info["Overshoot"], rel=1e-2)
+        assert stored["continuous"]["rise_time_s"] == pytest.approx(info["RiseTime"], rel=2e-2)
+        assert stored["sampled"]["overshoot_pct"] > 0
