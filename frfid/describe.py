@@ -19,7 +19,7 @@ import math
 from pathlib import Path
 from typing import Any
 
-__all__ = ["describe", "summary_lines"]
+__all__ = ["describe", "format_metric", "summary_lines"]
 
 
 def describe(path: str | Path) -> dict[str, Any]:
@@ -277,7 +277,8 @@ def _tune_lines(joints: dict[str, Any]) -> list[str]:
     return out
 
 
-def _fmt_metric(value: Any, unit: str) -> str:
+def format_metric(value: Any, unit: str) -> str:
+    """A metric with its unit as printed (m as mm, rad as mrad)."""
     if value is None:
         return "-"
     if unit == "m":
@@ -307,10 +308,10 @@ def _results_lines(r: dict[str, Any]) -> list[str]:
     rows: dict[str, dict[str, str]] = {}
     for env, e in envs.items():
         for m in e["metrics"]:
-            rows.setdefault(m["label"], {})[env] = _fmt_metric(m["value"], m["unit"])
+            rows.setdefault(m["label"], {})[env] = format_metric(m["value"], m["unit"])
         pen = e.get("penetration_m") or {}
         rows.setdefault("penetration master / slave", {})[env] = (
-            f"{_fmt_metric(pen.get('master'), 'm')} / {_fmt_metric(pen.get('slave'), 'm')}")
+            f"{format_metric(pen.get('master'), 'm')} / {format_metric(pen.get('slave'), 'm')}")
         rows.setdefault("one contact per touch", {})[env] = {
             True: "yes", False: "NO", None: "-"}[e.get("one_contact_per_touch")]
         rows.setdefault("energy-balance drift ok", {})[env] = {

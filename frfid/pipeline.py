@@ -536,6 +536,15 @@ def run_pipeline(
         stage="[4/4] simulate",
     )
     timing["simulate"] = time.perf_counter() - t0
+    if plots:
+        from frfid.figures import save_file_figures
+
+        t0 = time.perf_counter()
+        pdir = Path(sim["files"]["plots"][0]).parent if sim["files"]["plots"] else Path(
+            plot_dir or "plots")
+        say(f"plots: the measure, fit and tune figures of both robots -> {pdir}")
+        sim["files"]["plots"] += [str(p) for p in save_file_figures(list(paths.values()), pdir)]
+        timing["plots"] = time.perf_counter() - t0
     summaries = stage_summaries(paths["master"], paths["slave"])
     return {
         "bandwidth_hz": bandwidth_hz,

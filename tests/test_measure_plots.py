@@ -1,18 +1,14 @@
-"""Tests of frfid.measure.plots: Bode/coherence PNGs of an FRF matrix."""
+"""Tests of frfid.measure.plots: the Bode + coherence figure of an FRF matrix."""
 
 from __future__ import annotations
 
-import matplotlib
+import numpy as np
+import pytest
+from matplotlib.figure import Figure
 
-matplotlib.use("Agg")
-
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-import pytest  # noqa: E402
-
-from frfid.errors import FrfidError  # noqa: E402
-from frfid.frf import FRF  # noqa: E402
-from frfid.measure.plots import _bode_figure, plot_frf  # noqa: E402
+from frfid.errors import FrfidError
+from frfid.frf import FRF
+from frfid.measure.plots import bode_figure, plot_frf, readable_phase_deg
 
 
 def _frf(n: int = 2) -> FRF:
@@ -22,24 +18,46 @@ def _frf(n: int = 2) -> FRF:
     return FRF(f, H, H_sens=1.01 * H, H_std=0.1 * np.abs(H), coherence=np.full(H.shape, 0.95))
 
 
-def test_writes_two_pngs(tmp_path):
+def test_writes_one_png(tmp_path):
     files = plot_frf(_frf(), tmp_path / "plots", title="t", prefix="x_")
-    assert [p.name for p in files] == ["x_bode.png", "x_coherence.png"]
-    for p in files:
-        assert p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and p.stat().st_size > 10_000
+    assert [p.name for p in files] == ["x_bode.png"]
+    assert files[0].read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and files[0].stat().st_size > 10_000
 
 
-def test_bode_panels_hold_the_data_of_both_routes():
+def test_bode_panels_hold_both_routes_phase_and_coherence_threshold():
     frf = _frf()
-    fig = _bode_figure(plt, frf, None, [["a", "b"], ["c", "d"]], "t")
-    mags = fig.axes[::2]  # magnitude, phase, magnitude, phase, ... in row-major order
-    assert [ax.get_title() for ax in mags] == ["a", "b", "c", "d"]
-    lines = mags[1].get_lines()  # element (0, 1): PS/S then (1/S-1)/C
+    fig = bode_figure(frf, title="t")
+    assert isinstance(fig, Figure)
+    mags = fig.axes[::3]  # magnitude, phase, coherence per cell, row-major
+    assert [ax.get_title() for ax in mags] == ["joint1 / joint1", "joint1 / joint2",
+                                               "joint2 / joint1", "joint2 / joint2"]
+    lines = mags[1].get_lines()  # element (0, 1): PS/S solid, then (1/S-1)/C dashed
     np.testing.assert_allclose(lines[0].get_ydata(), np.abs(frf.H[0, 1]))
     np.testing.assert_allclose(lines[1].get_ydata(), np.abs(frf.H_sens[0, 1]))
+    assert lines[0].get_linestyle() == "-" and lines[1].get_linestyle() == "--"
+    # phase of 1/(s (0.05 s + 1)): -90 deg at low frequency, unwrapped from there
     phase = fig.axes[1].get_lines()[0].get_ydata()
-    np.testing.assert_allclose(phase, np.degrees(np.unwrap(np.angle(frf.H[0, 0]))))
-    plt.close(fig)
+    truth = -90 - np.degrees(np.arctan(0.05 * 2 * np.pi * frf.freq_hz))
+    np.testing.assert_allclose(phase, truth, atol=1e-9)
+    coh = fig.axes[2]
+    assert [line.get_ydata()[0] for line in coh.get_lines()] == [0.95, 0.8]  # data, threshold
+    labels = [t.get_text() for t in fig.legends[0].get_texts()]
+    assert "H = PS/S" in labels and "H = (1/S-1)/C" in labels
+    assert "coherence threshold 0.8" in labels
+
+
+def test_noisy_phase_is_wrapped_and_clean_phase_is_not():
+    rng = np.random.default_rng(0)
+    f = np.linspace(1, 100, 400)
+    noisy = rng.standard_normal(400) + 1j * rng.standard_normal(400)
+    ph, wrapped = readable_phase_deg(noisy)
+    assert wrapped and np.nanmax(np.abs(ph)) <= 180
+    # the wrapped values are the angles themselves (NaN only at the wraps)
+    ok = np.isfinite(ph)
+    np.testing.assert_allclose(np.exp(1j * np.radians(ph[ok])), np.exp(1j * np.angle(noisy[ok])))
+    delay = np.exp(-2j * np.pi * f * 0.002)  # 72 deg at 100 Hz: unwrapped
+    ph, wrapped = readable_phase_deg(-delay)
+    assert not wrapped and ph[0] == pytest.approx(180 - 0.72, abs=1e-9)
 
 
 def test_band_and_folder_errors(tmp_path):

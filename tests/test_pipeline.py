@@ -153,10 +153,18 @@ def test_cli_pipeline_json_and_bad_input(tmp_path, scenario) -> None:
     runner = CliRunner()
     args = ["pipeline", "--data", tmp_path / "d", "--duration", DURATION_S, "--scenario",
             scenario, "--out", tmp_path / "r.h5", "--no-plot"]
-    res = runner.invoke(app, [str(a) for a in [*args, "--json"]])
+    plot_args = [a for a in args if a != "--no-plot"]
+    res = runner.invoke(app, [str(a) for a in [*plot_args, "--plot", tmp_path / "figs", "--json"]])
     assert res.exit_code == 0, res.stderr
     report = json.loads(res.stdout)
     assert report["files"]["results"] == str(tmp_path / "r.h5")
+    # --plot DIR draws every stage: measure, fit and tune of both robots, and simulate
+    names = {Path(p).name for p in report["files"]["plots"]}
+    assert {"master_bode.png", "slave_bode.png", "master_fit_joint1.png",
+            "slave_fit_joint3.png", "slave_tune_joint1.png", "impedance_trajectory.png",
+            "holonomic_errors.png"} <= names
+    assert "master_tune_joint1.png" not in names  # only the slave is tuned
+    assert all((tmp_path / "figs" / n).stat().st_size > 10_000 for n in names)
     assert report["simulate"]["metrics"]["impedance"]["n_touches_commanded"] == 1
     res = runner.invoke(app, [str(a) for a in args])  # same request: reused
     assert res.exit_code == 0, res.stderr

@@ -26,7 +26,7 @@ from matplotlib.figure import Figure
 
 from frfid.simulate.metrics import DEFAULT_WINDOW_S, error_signals, transition_times
 
-__all__ = ["plot_results", "plot_run"]
+__all__ = ["plot_results", "plot_run", "run_figures"]
 
 
 def _shade(ax: Axes, transitions: np.ndarray, window_s: float) -> None:
@@ -76,6 +76,20 @@ def plot_run(
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     env = str(run.environment)
+    return [_save(fig, out / f"{env}_{name}.png")
+            for name, fig in run_figures(run, window_s).items()]
+
+
+def run_figures(run: Any, window_s: float = DEFAULT_WINDOW_S) -> dict[str, Figure]:
+    """The four figures of one environment's run (see :func:`plot_run`), not saved.
+
+    Returns
+    -------
+    dict
+        ``{"trajectory", "errors", "force_error", "operator_errors"}`` ->
+        :class:`matplotlib.figure.Figure`.
+    """
+    env = str(run.environment)
     t = np.asarray(run.t, dtype=float)
     pm, ps, pd = (np.asarray(a, dtype=float) for a in (run.master_pose, run.slave_pose,
                                                           run.pose_desired))
@@ -84,7 +98,7 @@ def plot_run(
     e = error_signals(pm, ps, fm, fs, pd, fd)
     events = getattr(run, "events", None)
     trans = transition_times(t, run.contact, events if isinstance(events, Mapping) else None)
-    files = []
+    figs: dict[str, Figure] = {}
 
     fig = Figure(figsize=(9, 9))
     axes = fig.subplots(4, 1, sharex=True)
@@ -103,7 +117,7 @@ def plot_run(
     axes[3].grid(alpha=0.3)
     axes[0].legend(loc="upper right", fontsize=8)
     axes[0].set_title(f"{env}: trajectories (operator's desired, master, slave)")
-    files.append(_save(fig, out / f"{env}_trajectory.png"))
+    figs["trajectory"] = fig
 
     fig = Figure(figsize=(9, 7))
     axes = fig.subplots(3, 1, sharex=True)
@@ -118,7 +132,7 @@ def plot_run(
         ax.grid(alpha=0.3)
     axes[0].set_title(f"{env}: master-slave position and orientation error (master - slave)")
     axes[-1].set_xlabel("time [s]")
-    files.append(_save(fig, out / f"{env}_errors.png"))
+    figs["errors"] = fig
 
     fig = Figure(figsize=(9, 3.5))
     ax = fig.subplots()
@@ -128,7 +142,7 @@ def plot_run(
     ax.set_xlabel("time [s]")
     ax.set_title(f"{env}: force error (grey: touch/release windows)")
     ax.grid(alpha=0.3)
-    files.append(_save(fig, out / f"{env}_force_error.png"))
+    figs["force_error"] = fig
 
     fig = Figure(figsize=(9, 8))
     axes = fig.subplots(4, 1, sharex=True)
@@ -144,8 +158,8 @@ def plot_run(
         ax.grid(alpha=0.3)
     axes[0].set_title(f"{env}: the operator's errors (desired - master)")
     axes[-1].set_xlabel("time [s]")
-    files.append(_save(fig, out / f"{env}_operator_errors.png"))
-    return files
+    figs["operator_errors"] = fig
+    return figs
 
 
 def plot_results(

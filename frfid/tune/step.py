@@ -22,7 +22,7 @@ from typing import Any
 import control
 import numpy as np
 
-__all__ = ["STEP_KEYS", "closed_loop_step", "step_line", "step_metrics"]
+__all__ = ["STEP_KEYS", "closed_loop_step", "step_curves", "step_line", "step_metrics"]
 
 #: key -> unit of the metrics returned (and stored in ``/tune/joint<k>`` attr ``step``)
 STEP_KEYS = {
@@ -123,3 +123,41 @@ def step_line(step: dict[str, dict[str, float]]) -> str:
         for key, m in step.items()
     ]
     return "step on the model, " + "; ".join(parts) + " (2 %)"
+
+
+def step_curves(
+    model: control.TransferFunction,
+    controller: control.TransferFunction,
+    controller_d: control.TransferFunction | None = None,
+    t_end_s: float | None = None,
+) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """The closed-loop set-point step responses to draw (time s, output 1).
+
+    Parameters
+    ----------
+    model, controller : control.TransferFunction
+        Continuous plant (rad/(N m)) and C(s) (N m/rad).
+    controller_d : control.TransferFunction, optional
+        C(z); adds the sampled loop (model with a zero-order hold at its ``dt``).
+    t_end_s : float, optional
+        Length, s (default: 10 time constants of the slowest closed-loop pole, capped).
+
+    Returns
+    -------
+    dict
+        ``{"continuous": (t, y)}`` and, with ``controller_d``, ``"sampled": (t, y)``.
+    """
+    T = control.feedback(model * controller, 1)
+    t_end = t_end_s if t_end_s is not None else min(_horizon_s(T), 5.0)
+    out = {}
+    resp = control.step_response(T, np.linspace(0.0, t_end, 1500))
+    out["continuous"] = (np.asarray(resp.time), np.squeeze(resp.outputs))
+    if controller_d is not None and controller_d.dt:
+        try:
+            Pd = control.sample_system(model, controller_d.dt, method="zoh")
+            Td = control.feedback(Pd * controller_d, 1)
+            resp = control.step_response(Td, np.arange(0.0, t_end, controller_d.dt))
+            out["sampled"] = (np.asarray(resp.time), np.squeeze(resp.outputs))
+        except (ValueError, np.linalg.LinAlgError):
+            pass
+    return out

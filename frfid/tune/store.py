@@ -412,7 +412,8 @@ def describe_tunes(path: str | Path) -> dict[str, dict[str, Any]]:
         Per joint: ``designed_on``, ``origin``, ``feasible``, ``bandwidth_hz`` (target),
         ``crossover_hz``, ``phase_margin_deg`` (and ``_target_deg``, ``_sampled_deg``),
         ``gain_margin_upper_db``, ``gain_margin_lower_db``, ``peak_sensitivity_db``
-        (Ms, the peak of |S|), ``modulus_margin`` (1/Ms), ``closed_loop_bandwidth_hz``, ``controller`` (``params`` with k in
+        (Ms, the peak of |S|), ``modulus_margin`` (1/Ms), ``closed_loop_bandwidth_hz``,
+        ``controller`` (``params`` with k in
         N m/rad and the corner frequencies in Hz, ``chain`` as stored, continuous
         ``num``/``den`` in s with s in rad/s), ``discrete`` (``dt`` s, ``rate_hz``,
         ``num``/``den`` in z), ``step`` (:func:`frfid.tune.step.step_metrics`, or None)
