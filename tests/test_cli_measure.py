@@ -164,7 +164,7 @@ def test_plot_writes_pngs(tmp_path):
                "--nperseg", "256", "--out", tmp_path / "m.h5", "--plot", tmp_path / "plots")
     assert res.exit_code == 0, res.stderr
     pngs = sorted(p.name for p in (tmp_path / "plots").iterdir())
-    assert pngs == ["m_bode.png", "m_coherence.png"]
+    assert pngs == ["m_bode.png"]  # Bode with a coherence panel under each element
     for p in (tmp_path / "plots").iterdir():
         assert p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
