@@ -144,7 +144,8 @@ def test_shape_page_end_to_end(served):
             page.locator(".frfid-add button").click()
             _wait_text(page, "#frfid-last", "added notch")
             _type(page, "frfid-field-f_hz", "45")
-            _wait_text(page, "#frfid-last", "f_hz")
+            # "added notch  f_hz=..." already holds "f_hz": wait for the edit itself
+            _wait_text(page, "#frfid-last", "-> 45")
             page.screenshot(path=str(folder / "02-shaped.png"), full_page=True)
 
             expected = start.replace(1, LeadLag(1.5, start[1].f_pole_hz))
