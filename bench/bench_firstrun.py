@@ -42,7 +42,7 @@ def _run(folder: Path, cache: Path, force: bool) -> tuple[float, dict]:
     return wall, json.loads(proc.stdout)
 
 
-def main() -> None:
+def main() -> list[dict]:
     with tempfile.TemporaryDirectory(prefix="frfid-bench-") as tmp:
         folder, cache = Path(tmp) / "run", Path(tmp) / "numba-cache"
         folder.mkdir()
@@ -66,6 +66,8 @@ def main() -> None:
     reused = runs["rerun"][1].get("reused", {})
     print(f"rerun reused the measurements: {reused}")
     print("baseline: warm (same work, numba cache filled); cold = fresh NUMBA_CACHE_DIR")
+    return [{"task": "pipeline cold (fresh numba cache)", "frfid": runs["cold"][0],
+             "baseline": runs["warm"][0], "baseline_name": "warm"}]
 
 
 if __name__ == "__main__":
