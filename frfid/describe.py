@@ -165,6 +165,9 @@ def _frf_lines(e: dict[str, Any]) -> list[str]:
     out.append(f"    settings: {_kv(settings)}")
     if isinstance(routes, dict):
         out += [f"    {name}: {text}" for name, text in routes.items()]
+    for row in e.get("bla") or []:
+        out.append(f"    BLA {row['element']}: median std/|H| noise {row['noise_rel_median']:.2%},"
+                   f" nonlinear distortion {row['nonlinear_rel_median']:.2%}")
     return out
 
 

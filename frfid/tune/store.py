@@ -392,6 +392,7 @@ def sos_lines(path: str | Path) -> list[str]:
             out.append(f"/tune/{name}/sos: C(z) as {len(sos)} second-order sections, Tustin at"
                        f" {1 / dt:g} Hz prewarped at {pw:.6g} Hz; rows b0 b1 b2 a0 a1 a2:")
             out += ["    " + " ".join(f"{v: .10g}" for v in row) for row in sos]
+    return out
 
 
 def _num(value: Any) -> float | None:
