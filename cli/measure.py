@@ -88,7 +88,9 @@ def measure(
         str | None,
         typer.Option(
             help="With --from: the excitation signal (injected noise d or reference r),"
-            " NAME or NAME[k] (row/column k, 0-based, of a matrix; the long axis is time).",
+            " NAME or NAME[k] (row/column k, 0-based, of a matrix; the long axis is time;"
+            " [k] alone: column k of a text table). Default: the --input signal (an"
+            " open-loop record, H = y/u).",
             show_default=False,
         ),
     ] = None,
@@ -271,12 +273,12 @@ def measure(
         if from_file is not None and bla is not None:
             raise FrfidError("--realisations: only with --robot (the simulated rig)")
         if from_file is not None:
-            missing = [name for name, value in import_options if value is None]
+            missing = [name for name, value in import_options[1:] if value is None]
             if missing:
                 raise FrfidError(f"--from {from_file}: missing {', '.join(missing)}")
             result = workflow.measure_record_to_file(
                 from_file,
-                excitation=excitation,
+                excitation=excitation if excitation is not None else input_,
                 input=input_,
                 output=output,
                 out=out if out is not None else Path("data") / f"{from_file.stem}.h5",

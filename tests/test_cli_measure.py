@@ -235,7 +235,9 @@ def test_neither_or_both_sources(tmp_path):
     _assert_user_error(_run("measure", "--robot", "slave", "--input", "u",
                             "--out", tmp_path / "a.h5"), "--input: only with --from")
     _assert_user_error(_run("measure", "--from", src, "--input", "u"),
-                       "missing --excitation, --output")
+                       "missing --output")  # --excitation defaults to --input (open loop)
+    _assert_user_error(_run("measure", "--from", src, "--excitation", "r"),
+                       "missing --input, --output")
     assert sorted(p.name for p in tmp_path.iterdir()) == ["rec.csv"]
 
 

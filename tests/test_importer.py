@@ -191,10 +191,9 @@ def test_non_numeric_csv_and_headerless_csv(tmp_path):
     path.write_text("t,r,u,y\n0,1,2,3\n0.005,1,oops,3\n")
     with pytest.raises(FrfidError, match="column 'u', line 3: expected a number, got 'oops'"):
         read_signals(path)
-    path = tmp_path / "nohead.csv"
+    path = tmp_path / "nohead.csv"  # no header: the columns are [0], [1], [2]
     path.write_text("0,1,2\n1,2,3\n")
-    with pytest.raises(FrfidError, match="expected a header row"):
-        read_signals(path)
+    assert read_signals(path).arrays[""].tolist() == [[0, 1, 2], [1, 2, 3]]
 
 
 def test_length_mismatch(tmp_path):

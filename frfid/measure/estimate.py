@@ -76,6 +76,7 @@ __all__ = [
 DEFAULT_SEGMENT_S = 4.0  # target segment length for the default nperseg, s
 MIN_SEGMENTS = 8  # the default nperseg leaves at least this many (50 %-overlapping) segments
 MIN_NPERSEG = 16
+MIN_DEFAULT_SEGMENT = 256  # the default nperseg's floor in samples (records long enough)
 
 
 @dataclass(frozen=True)
@@ -257,10 +258,19 @@ class MultisineInfo:
 def default_nperseg(n_samples: int, fs_hz: float) -> int:
     """Default Welch segment length: about 4 s, a power of two, at least 8 segments.
 
-    ``min(2**round(log2(4 s * fs)), 2**floor(log2(2 N / (MIN_SEGMENTS + 1))))``, at least
-    16: at 4 kHz the segments are 16384 samples (4.1 s, 0.24 Hz resolution), and a 100 s
+    ``min(2**round(log2(max(4 s * fs, 256))), 2**floor(log2(2 N / (MIN_SEGMENTS + 1))))``:
+    at 4 kHz the segments are 16384 samples (4.1 s, 0.24 Hz resolution), and a 100 s
     record gives 47 half-overlapping segments; shorter records get shorter segments so
-    that the averaging still has at least 8 segments.
+    that the averaging still has at least 8 segments. The length is counted in samples
+    as well as in seconds: a record at a low or unknown rate (``--fs 1`` for a
+    database record given in samples) still gets segments of at least
+    ``MIN_DEFAULT_SEGMENT`` (256) samples when it is long enough, not 4 samples.
+
+    Raises
+    ------
+    FrfidError
+        The record is too short for 8 half-overlapping segments of ``MIN_NPERSEG`` (16)
+        samples (fewer than 72 samples): no estimate is possible.
 
     Examples
     --------
@@ -268,10 +278,18 @@ def default_nperseg(n_samples: int, fs_hz: float) -> int:
     16384
     >>> default_nperseg(40_000, 4000.0)
     8192
+    >>> default_nperseg(1024, 1.0)  # DaISy's robot arm at --fs 1
+    128
     """
-    target = 2 ** int(round(np.log2(max(DEFAULT_SEGMENT_S * fs_hz, 1.0))))
+    target = 2 ** int(round(np.log2(max(DEFAULT_SEGMENT_S * fs_hz, MIN_DEFAULT_SEGMENT))))
     cap = 2 ** int(np.floor(np.log2(max(2 * n_samples / (MIN_SEGMENTS + 1), 1.0))))
-    return max(MIN_NPERSEG, min(target, cap))
+    if cap < MIN_NPERSEG:
+        need = int(np.ceil(MIN_NPERSEG * (MIN_SEGMENTS + 1) / 2))
+        raise FrfidError(
+            f"record too short for a Welch estimate: {n_samples} samples, expected at least"
+            f" {need} ({MIN_SEGMENTS} half-overlapping segments of {MIN_NPERSEG} samples)"
+        )
+    return min(target, cap)
 
 
 def effective_averages(window: np.ndarray, step: int, n_segments: int) -> float:

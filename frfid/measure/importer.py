@@ -13,7 +13,6 @@ caller; an explicit rate that disagrees with the file's is an error.
 
 from __future__ import annotations
 
-import csv
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -42,6 +41,7 @@ _TIME_NAMES = ("t", "time", "Time")
 # vector printed with 6-7 significant digits (CSV) still passes, a wrong rate does not.
 _FS_RTOL = 1e-4
 _MIN_SAMPLES = 16
+_TEXT_SUFFIXES = (".csv", ".txt", ".dat", ".tsv", ".asc")
 
 
 @dataclass
@@ -52,7 +52,8 @@ class Signals:
     ----------
     path : Path
     kind : str
-        ``"csv"``, ``"mat5"``, ``"mat73"`` or ``"hdf5"``.
+        ``"csv"`` (comma/semicolon text), ``"text"`` (tab/whitespace-separated), ``"mat5"``,
+        ``"mat73"`` or ``"hdf5"``.
     arrays : dict of str to ndarray
         Every numeric vector or matrix in the file, by name (HDF5: path without the
         leading slash). Orientation as stored (MAT v7.3 through h5py is transposed with
@@ -115,7 +116,9 @@ def read_signals(path: str | Path) -> Signals:
     Parameters
     ----------
     path : str or Path
-        A ``.csv`` (or ``.txt``) file with a header row, a MAT file, or an HDF5 file.
+        A text table (``.csv``, ``.txt``, ``.dat``, ``.tsv``, ``.asc``: comma, semicolon,
+        tab or whitespace separated, with or without a header row of names; columns by
+        name or by position ``[k]``), a MAT file, or an HDF5 file.
 
     Returns
     -------
@@ -144,11 +147,13 @@ def read_signals(path: str | Path) -> Signals:
     elif head.startswith(b"MATLAB") or path.suffix.lower() == ".mat":
         kind = "mat5"
         arrays, scalars = _read_mat5(path)
-    elif path.suffix.lower() in (".csv", ".txt"):
-        kind = "csv"
-        arrays, scalars = _read_csv(path), {}
+    elif path.suffix.lower() in _TEXT_SUFFIXES:
+        kind, arrays = _read_text(path)
+        scalars = {}
     else:
-        raise FrfidError(f"{path}: not a CSV (.csv with a header row), MAT or HDF5 file")
+        raise FrfidError(
+            f"{path}: not a CSV or text table ({', '.join(_TEXT_SUFFIXES)}), MAT or HDF5 file"
+        )
     if not arrays:
         raise FrfidError(f"{path}: no numeric signals found")
     fs_hz, fs_source = _file_sample_rate(path, arrays, scalars)
@@ -212,55 +217,62 @@ def _sort_numeric(
         arrays[name] = value.astype(float)
 
 
-def _read_csv(path: Path) -> dict[str, np.ndarray]:
-    import pandas as pd
+def _read_text(path: Path) -> tuple[str, dict[str, np.ndarray]]:
+    """Read a text table: comma/semicolon-separated or whitespace-separated columns,
+    with or without a header row of names; ``#`` and ``%`` lines are comments.
 
+    Hand-written (not pandas/numpy.loadtxt) for the one-line errors that name the line
+    and the column. Every column is also addressable by position: the whole table is
+    stored under the empty name, so ``[k]`` selects column k (0-based).
+    """
     try:
-        with open(path, newline="", encoding="utf-8") as fh:
-            sample = fh.read(4096)
-            try:
-                dialect = csv.Sniffer().sniff(sample, delimiters=",;\t")
-                delimiter = dialect.delimiter
-            except csv.Error:
-                delimiter = ","
-            fh.seek(0)
-            _check_not_ragged(path, csv.reader(fh, delimiter=delimiter))
-        frame = pd.read_csv(path, sep=delimiter, skipinitialspace=True)
+        text = path.read_text(encoding="utf-8")
     except UnicodeDecodeError:
-        raise FrfidError(f"{path}: not a CSV text file") from None
-    except pd.errors.ParserError as exc:
-        raise FrfidError(f"{path}: not a valid CSV file ({str(exc).strip()})") from None
-    except pd.errors.EmptyDataError:
-        raise FrfidError(f"{path}: empty CSV file (expected a header row and data)") from None
-    arrays = {}
-    for col in frame.columns:
-        name = str(col).strip()
-        values = pd.to_numeric(frame[col], errors="coerce").to_numpy(dtype=float)
-        bad = np.isnan(values) & frame[col].notna().to_numpy()
-        if bad.any():
-            row = int(np.argmax(bad)) + 2  # 1-based line number, after the header
-            raise FrfidError(
-                f"{path}: column {name!r}, line {row}: expected a number,"
-                f" got {frame[col].iloc[row - 2]!r}"
-            )
-        arrays[name] = values
-    return arrays
+        raise FrfidError(f"{path}: not a CSV or text file (not UTF-8 text)") from None
+    rows = [
+        (number, line.strip())
+        for number, line in enumerate(text.splitlines(), start=1)
+        if line.strip() and not line.lstrip().startswith(("#", "%"))
+    ]
+    if not rows:
+        raise FrfidError(f"{path}: empty text file (expected columns of numbers)")
+    first = rows[0][1]
+    delimiter = next((d for d in (",", ";", "\t") if d in first), None)  # None: whitespace
+    kind = "csv" if delimiter in (",", ";") else "text"
+    label = "CSV" if kind == "csv" else "text file"
 
+    def split(line: str) -> list[str]:
+        if delimiter is None:
+            return line.split()
+        fields = [x.strip() for x in line.split(delimiter)]
+        return fields[:-1] if len(fields) > 1 and fields[-1] == "" else fields
 
-def _check_not_ragged(path: Path, rows: Any) -> None:
-    header = next(rows, None)
-    if not header:
-        raise FrfidError(f"{path}: empty CSV file (expected a header row and data)")
-    width = len(header)
-    for line, row in enumerate(rows, start=2):
-        if not row:
-            continue  # blank line
-        if len(row) != width:
+    head = split(first)
+    has_header = not all(_is_number(h) for h in head)
+    names = [h.strip().strip('"') for h in head] if has_header else []
+    data_rows = rows[1:] if has_header else rows
+    width = len(head)
+    if not data_rows:
+        raise FrfidError(f"{path}: no data rows after the header")
+    table = np.empty((len(data_rows), width))
+    for r, (number, line) in enumerate(data_rows):
+        fields = split(line)
+        if len(fields) != width:
+            ref = "the header has" if has_header else "the first row has"
             raise FrfidError(
-                f"{path}: ragged CSV: line {line} has {len(row)} fields, the header has {width}"
+                f"{path}: ragged {label}: line {number} has {len(fields)} fields, {ref} {width}"
             )
-    if all(_is_number(h) for h in header):
-        raise FrfidError(f"{path}: expected a header row of signal names, got numbers")
+        for c, value in enumerate(fields):
+            try:
+                table[r, c] = float(value) if value else np.nan
+            except ValueError:
+                col = repr(names[c]) if has_header else f"[{c}]"
+                raise FrfidError(
+                    f"{path}: column {col}, line {number}: expected a number, got {value!r}"
+                ) from None
+    arrays = {name: table[:, c].copy() for c, name in enumerate(names) if name}
+    arrays[""] = table if width > 1 else table[:, 0].copy()
+    return kind, arrays
 
 
 def _is_number(text: str) -> bool:
@@ -313,6 +325,8 @@ def _rate_from_time(path: Path, name: str, t: np.ndarray) -> float:
 # --- selecting signals -----------------------------------------------------------------
 
 _SELECTOR = re.compile(r"^\s*(?P<name>.+?)\s*\[\s*(?P<k>-?\d+)\s*\]\s*$")
+# "[k]" alone: column k of a text table (stored under the empty name)
+_POSITION = re.compile(r"^\s*(?P<name>)\[\s*(?P<k>-?\d+)\s*\]\s*$")
 
 
 def parse_selector(selector: str) -> tuple[str, int | None]:
@@ -324,8 +338,10 @@ def parse_selector(selector: str) -> tuple[str, int | None]:
     ('Acceleration', 1)
     >>> parse_selector("Force")
     ('Force', None)
+    >>> parse_selector("[1]")  # column 1 of a text table
+    ('', 1)
     """
-    m = _SELECTOR.match(selector)
+    m = _SELECTOR.match(selector) or _POSITION.match(selector)
     if m is None:
         return selector.strip(), None
     return m.group("name"), int(m.group("k"))
