@@ -175,6 +175,9 @@ def fit(
         })
         return
     _print_table(fits)
+    for res in fits.results:
+        for w in res.warnings:
+            err_console.print(f"frfid: warning: {w}", markup=False, highlight=False)
     for name, reason in fits.skipped.items():
         err_console.print(f"frfid: warning: {name} not fitted: {reason}", markup=False)
     note = " (replaced the earlier /fit)" if replaced else ""

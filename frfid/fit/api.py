@@ -40,6 +40,7 @@ from frfid.fit.refine import refine, weighted_residual
 from frfid.fit.result import FitResult, element_name, named_parameters
 from frfid.fit.weights import line_weights, resolve_weighting
 from frfid.frf import FRF
+from frfid.resolution import resolution_warning
 
 _DELAY_GRID = 41
 _CANCEL_RTOL = 0.005
@@ -343,6 +344,39 @@ def fit_settings(**options: Any) -> dict[str, Any]:
     return out
 
 
+def _welch_settings(path: Path) -> dict[str, Any] | None:
+    """``/frf`` attrs ``nperseg`` and ``resolution_hz`` of a Welch estimate, else None."""
+    with open_for_reading(path) as f:
+        g = f.get("frf")
+        if g is None or g.attrs.get("method") not in ("welch", b"welch"):
+            return None
+        try:
+            return {"nperseg": int(g.attrs["nperseg"]),
+                    "resolution_hz": float(g.attrs["resolution_hz"])}
+        except (KeyError, TypeError, ValueError):
+            return None
+
+
+def _with_resolution_warnings(
+    result: FitResult, welch: dict[str, Any] | None, fs_hz: float | None
+) -> FitResult:
+    """Warn about fitted resonances narrower (2 zeta f) than 4 lines of a Welch FRF."""
+    if welch is None:
+        return result
+    line = welch["resolution_hz"]
+    fs = fs_hz if fs_hz else line * welch["nperseg"]
+    i = 1
+    while f"resonance{i}_hz" in result.params:
+        f0 = result.value(f"resonance{i}_hz")
+        zeta = result.value(f"resonance{i}_damping")
+        msg = resolution_warning(result.name, f0, 2 * zeta * f0, line, fs, welch["nperseg"],
+                                 how="fitted half-power width 2 zeta f")
+        if msg:
+            result.warnings.append(msg)
+        i += 1
+    return result
+
+
 def sample_rate(path: str | Path) -> float | None:
     """The sample rate (Hz) recorded in ``/experiment`` attrs ``fs``, or None."""
     with open_for_reading(path) as f:
@@ -406,6 +440,7 @@ def fit_file(
     path = Path(path)
     frf = read_frf(path) if frf is None else frf
     known_delay = frf.hold_delay_s if zoh else 0.0
+    welch = _welch_settings(path)
     n_out, n_in = frf.shape
     pairs = [(i, i) for i in range(min(n_out, n_in))]
     if all_elements:
@@ -419,11 +454,11 @@ def fit_file(
             return None if a is None else a[i, j, :]
 
         try:
-            results.append(fit_frf(
+            results.append(_with_resolution_warnings(fit_frf(
                 frf.freq_hz, frf.H[i, j, :], pick(frf.H_std), pick(frf.coherence),
                 element=(i, j), known_delay_s=known_delay, where=f"{path}: {name}",
                 **options,
-            ))
+            ), welch, frf.fs_hz))
         except FrfidError as exc:
             if i == j:
                 raise

@@ -69,6 +69,10 @@ class FitResult:
         Sanathanan-Koerner iterations.
     nfev : int
         Residual evaluations of the nonlinear refinement.
+    warnings : list of str
+        What a user should know about this fit (data that look unstable or
+        non-minimum-phase, a parameter with the wrong sign for the structure, a
+        resonance narrower than the Welch lines resolve); one line each, also stored.
 
     Examples
     --------
@@ -99,6 +103,7 @@ class FitResult:
     valid_hz: tuple[float, float] = (0.0, np.inf)
     iterations: int = 0
     nfev: int = 0
+    warnings: list[str] = field(default_factory=list)
 
     @property
     def name(self) -> str:
@@ -167,6 +172,7 @@ class FitResult:
                 "mre": self.above.mre,
                 "chi2": self.above.chi2,
             },
+            "warnings": list(self.warnings),
         }
 
 

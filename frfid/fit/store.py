@@ -14,7 +14,8 @@ Layout:
   ``{name: {"value", "std"}}``), ``band`` (JSON ``[fmin, fmax]`` Hz), ``band_rule``,
   ``n_lines``, ``weighting``, ``are``, ``mre``, ``chi2`` (NaN without H_std),
   ``verdict``, ``above_band`` (JSON: n_lines, are, mre, chi2 above fmax), ``output``,
-  ``input`` (1-based).
+  ``input`` (1-based), ``warnings`` (JSON list of one-line strings; absent in files
+written before it existed).
 
 The file is changed with :func:`frfid.fileformat.update_file` (atomic; /experiment and
 /frf are copied byte for byte and never opened for writing by this module).
@@ -105,6 +106,7 @@ def _write_one(g: h5py.Group, summary: dict[str, Any]) -> None:
     write_json_attr(g, "params", summary["params"])
     write_json_attr(g, "band", summary["band_hz"])
     write_json_attr(g, "above_band", summary["above_band"])
+    write_json_attr(g, "warnings", summary.get("warnings", []))
 
 
 def read_fits(path: str | Path) -> dict[str, dict[str, Any]]:
@@ -136,7 +138,7 @@ def read_fits(path: str | Path) -> dict[str, dict[str, Any]]:
         for name, g in f[FIT_GROUP].items():
             entry: dict[str, Any] = {"num": g["num"][()], "den": g["den"][()]}
             for key, raw in g.attrs.items():
-                if key in ("params", "band", "above_band"):
+                if key in ("params", "band", "above_band", "warnings"):
                     entry[key] = read_json_attr(g, key)
                 else:
                     entry[key] = raw.decode() if isinstance(raw, bytes) else raw

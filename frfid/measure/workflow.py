@@ -46,6 +46,7 @@ from frfid.measure.rig import Experiments, sampled_true_frf
 from frfid.measure.store import IMPORTED_ROBOT, ControllerRecord, write_measurement
 from frfid.measure.stream import write_streamed_measurement
 from frfid.measure.summary import summarize
+from frfid.resolution import welch_resolution_warnings
 from frfid.robots import Robot, load_robot
 
 __all__ = [
@@ -362,6 +363,7 @@ def measure_robot_to_file(
 
         for j, row in enumerate(rows):
             row["bla"] = bla_summary(frf, j)
+    _add_resolution_warnings(rows, frf, settings, fs_hz, names)
     return MeasureResult(
         path=path,
         title=robot.name,
@@ -528,6 +530,7 @@ def measure_record_to_file(
     settings["routes"] = {"H": ROUTE_NOTES["H"]}
     label = f"{output} / {input}"
     rows = summarize(frf, band_hz=band, names=[label])
+    _add_resolution_warnings(rows, frf, settings, rec.fs_hz, [label])
     excitation_json = dict(rec.excitation)
     if info is not None:
         excitation_json["multisine"] = {
@@ -567,6 +570,19 @@ def measure_record_to_file(
         labels=[output],
         input_labels=[input],
     )
+
+
+def _add_resolution_warnings(
+    rows: list[dict[str, Any]], frf: FRF, settings: dict[str, Any], fs_hz: float,
+    names: list[str],
+) -> None:
+    """Append Welch resolution warnings (:mod:`frfid.resolution`) to each row."""
+    if settings.get("method") != "welch":
+        return  # a multisine's lines are leakage-free: no resolution bias
+    for j, (row, name) in enumerate(zip(rows, names, strict=False)):
+        coh = None if frf.coherence is None else frf.coherence[j, j]
+        row.setdefault("warnings", []).extend(welch_resolution_warnings(
+            name, frf.freq_hz, frf.H[j, j], coh, fs_hz, int(settings["nperseg"])))
 
 
 def plot(result: MeasureResult, folder: str | Path) -> list[Path]:
