@@ -35,6 +35,7 @@ __all__ = [
 MIN_LINES = 4
 PEAK_MIN_COHERENCE = 0.5
 _HANN_HALF_POWER_LINES = 1.44
+MIN_SEGMENTS = 8  # as frfid.measure.estimate's default segments
 _HALF_POWER = 1 / np.sqrt(2)
 
 
@@ -132,8 +133,13 @@ def resolution_warning(
 def welch_resolution_warnings(
     label: str, freq_hz: np.ndarray, H: np.ndarray, coherence: np.ndarray | None,
     fs_hz: float, nperseg: int, min_coherence: float = PEAK_MIN_COHERENCE,
+    n_samples: int | None = None,
 ) -> list[str]:
-    """Warnings for every detected resonance of one FRF element narrower than 4 lines."""
+    """Warnings for every detected resonance of one FRF element narrower than 4 lines.
+
+    With ``n_samples`` (the record length) a segment length the record cannot hold 8
+    times is reported as such: a longer record (or a periodic excitation) is needed.
+    """
     line = fs_hz / nperseg
     out = []
     for f0, width in half_power_peaks(freq_hz, H, coherence, min_coherence):
@@ -144,10 +150,14 @@ def welch_resolution_warnings(
         # heuristic: widths of a Lorentzian and the kernel roughly add).
         true_width = max(width - _HANN_HALF_POWER_LINES * line, 0.25 * width)
         need = nperseg_to_resolve(true_width, fs_hz)
+        short = ""
+        if n_samples is not None and need * (MIN_SEGMENTS + 1) / 2 > n_samples:
+            short = (f"; the record ({n_samples} samples) is too short for {MIN_SEGMENTS}"
+                     " such segments: a longer record or a periodic excitation is needed")
         out.append(
             f"{label}: resonance at {f0:.4g} Hz: half-power width {width:.3g} Hz spans"
             f" {width / line:.1f} lines of {line:.3g} Hz (nperseg {nperseg}), fewer than"
             f" {MIN_LINES}: Welch's resolution bias lowers the peak and raises the damping;"
-            f" --nperseg {need} ({fs_hz / need:.3g} Hz lines) would resolve it"
+            f" --nperseg {need} ({fs_hz / need:.3g} Hz lines) would resolve it{short}"
         )
     return out

@@ -229,7 +229,7 @@ def test_order_the_data_cannot_support(order: str, rel: float) -> None:
     # Joint data (one pole) fitted with extra pole/zero pairs: noise-free, the pairs cancel
     # exactly and the Jacobian is singular; noisy, they fit noise with a pole on a zero.
     H, std = noisy(joint(1.0, 0.1), rel, seed=8) if rel else (joint(1.0, 0.1), None)
-    with pytest.raises(FrfidError, match="data (cannot determine|do not support)"):
+    with pytest.raises(FrfidError, match="data (cannot determine|do not support|do not det)"):
         fit_frf(F_HZ, H, std, order=order)
 
 

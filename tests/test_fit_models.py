@@ -81,7 +81,9 @@ def test_theta_reflects_unstable_roots_keeping_the_magnitude() -> None:
 
 def test_minimum_phase_parametrisation_keeps_zeros_left() -> None:
     st = ModelStructure(2, 4, 1, minimum_phase=True)
-    theta = np.array([3.0, -1.0, -2.0, 0.1, -0.5, 0.3])
+    # den: a complex pair (damping 0.001 + exp(-1) = 0.37, theta maps back uniquely) and
+    # a real pole
+    theta = np.array([3.0, -1.0, -2.0, -1.0, -0.5, 0.3])
     coef = theta_to_coefficients(theta, st)
     assert np.all(np.polynomial.polynomial.polyroots(coef.num).real < 0)
     assert np.all(np.polynomial.polynomial.polyroots(coef.den).real < 0)

@@ -17,7 +17,7 @@ The pipeline per element (docs/FIT.md has the formulas):
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -28,6 +28,7 @@ from frfid.fileformat import open_for_reading, read_frf
 from frfid.fit.band import DEFAULT_MAX_REL_STD, DEFAULT_MIN_COHERENCE, select_band
 from frfid.fit.linear import sanathanan_koerner
 from frfid.fit.models import (
+    ZETA_MIN,
     Coefficients,
     ModelStructure,
     denormalise,
@@ -36,7 +37,7 @@ from frfid.fit.models import (
     to_descending,
 )
 from frfid.fit.quality import coefficient_jacobian, covariance, fit_quality
-from frfid.fit.refine import refine, weighted_residual
+from frfid.fit.refine import Refinement, refine, weighted_residual
 from frfid.fit.result import FitResult, element_name, named_parameters
 from frfid.fit.weights import line_weights, resolve_weighting
 from frfid.frf import FRF
@@ -44,6 +45,12 @@ from frfid.resolution import resolution_warning
 
 _DELAY_GRID = 41
 _CANCEL_RTOL = 0.005
+_GRID_POINTS = 7  # multi-start: log-spaced frequencies from band/10 to 10 x band
+_MAX_STARTS = 24
+_REFINE_STARTS = 3  # grid starts refined (the lowest profile costs)
+_GRID_POINTS_1 = 25  # one free pole: a denser grid of time constants
+_FAR_OUTSIDE = 1e3  # a pole beyond 1000 x the band edge (or below 1/1000) is degenerate
+_FLOOR_FACTOR = 1.5  # damping below 1.5 ZETA_MIN: pinned at the pole rule's floor
 
 __all__ = [
     "FileFit",
@@ -194,30 +201,47 @@ def fit_frf(
     w_b = line_weights(method, H_b, std_b, on_band(coherence), on_band(weights), where)
     if np.count_nonzero(w_b) < structure.n_params:
         raise FrfidError(f"{where}: fewer lines with non-zero weight than parameters")
-    coef, iterations, nfev, cov = _fit_core(f_b, H_b, w_b, structure, where)
+    coef, iterations, nfev, cov, notes = _fit_core(f_b, H_b, w_b, structure, where)
     model_b = evaluate(coef, structure.integrators, 2j * np.pi * f_b)
     above = band.valid & (freq_hz > band.fmax_hz)
     model_above = evaluate(coef, structure.integrators, 2j * np.pi * freq_hz[above])
     num, den = to_descending(coef, structure.integrators)
+    params = named_parameters(coef, cov, structure)
+    notes += _wrong_sign(params, structure)
+    quality = fit_quality(H_b, model_b, std_b, structure.n_params)
+    if notes:  # the verdict says it too (docs/FIT.md, "Pole rule")
+        tags = [n.split(":")[0] for n in notes]
+        quality = replace(quality, verdict="; ".join([quality.verdict or "", *tags]).lstrip("; "))
     return FitResult(
         structure=structure,
         num=num,
         den=den,
         delay_s=coef.delay,
         known_delay_s=known_delay_s,
-        params=named_parameters(coef, cov, structure),
+        params=params,
         element=element,
         band_hz=(band.fmin_hz, band.fmax_hz),
         band_rule=band.rule,
         weighting=method,
-        quality=fit_quality(H_b, model_b, std_b, structure.n_params),
+        quality=quality,
         above=fit_quality(H[above], model_above, on_band_or_none(H_std, above), 0),
         freq_hz=f_b,
         covariance=cov,
         valid_hz=(float(freq_hz[band.valid][0]), float(freq_hz[band.valid][-1])),
         iterations=iterations,
         nfev=nfev,
+        warnings=[f"{where}: {n}" for n in notes],
     )
+
+
+def _wrong_sign(params: dict[str, dict[str, float]], structure: ModelStructure) -> list[str]:
+    """A note when the joint model's K is not positive (its structure's sign)."""
+    if structure.is_joint_model and params["K"]["value"] <= 0:
+        return [
+            f"wrong sign: K = {params['K']['value']:.4g} <= 0 for K/(s*(tau*s+1)) (an"
+            " inverted sensor or input, or a delay or mode the structure lacks: try --delay)"
+        ]
+    return []
 
 
 def on_band_or_none(a: np.ndarray | None, mask: np.ndarray) -> np.ndarray | None:
@@ -227,24 +251,31 @@ def on_band_or_none(a: np.ndarray | None, mask: np.ndarray) -> np.ndarray | None
 
 def _fit_core(
     freq_hz: np.ndarray, H: np.ndarray, w: np.ndarray, structure: ModelStructure, where: str
-) -> tuple[Coefficients, int, int, np.ndarray]:
-    """SK + refinement on the band; returns physical coefficients and their covariance."""
+) -> tuple[Coefficients, int, int, np.ndarray, list[str]]:
+    """SK + multi-start refinement on the band; physical coefficients, covariance, notes.
+
+    The notes are one-line findings for the user (data that look unstable or
+    non-minimum-phase); a degenerate model (a pole pinned at the damping floor or far
+    outside the band) is refused.
+    """
     k = structure.integrators
     omega = 2 * np.pi * freq_hz
     w0 = float(np.exp(np.mean(np.log(omega))))
     s = 1j * omega / w0
     h0 = float(np.exp(np.mean(np.log(np.abs(H) * np.abs(s) ** k))))
     Hn, wn = H / h0, w * h0
-    if structure.delay:
-        delay0 = _initial_delay(s, Hn, wn, structure)
-        start, iterations = sanathanan_koerner(s, Hn, wn, structure, delay=delay0)
-    else:
-        start, iterations = sanathanan_koerner(s, Hn, wn, structure)
-    result = refine(s, Hn, wn, structure, start)
+    delay0 = _initial_delay(s, Hn, wn, structure) if structure.delay else 0.0
+    start, iterations = sanathanan_koerner(s, Hn, wn, structure, delay=delay0)
+    result, nfev = _multi_start(s, Hn, wn, structure, start)
     coef = result.coef
     if not (np.all(np.isfinite(coef.num)) and np.all(np.isfinite(coef.den))):
         raise FrfidError(f"{where}: the fit diverged; lower --order or narrow the band")
+    notes = _looks_unstable(s, Hn, wn, structure, delay0, result.cost, w0)
+    _check_degenerate(coef, s, w0, structure, where, notes)
     _check_cancellation(coef, w0, structure, where)
+    notes += _non_minimum_phase(coef, w0, structure)
+    if structure.minimum_phase:
+        notes += _looks_non_minimum_phase(s, Hn, wn, structure, start, result.cost, w0)
     jac = coefficient_jacobian(s, wn, coef, structure)
     res = weighted_residual(s, Hn, wn, coef, k)
     cov_n = covariance(jac, res, where)
@@ -254,7 +285,174 @@ def _fit_core(
         w0 ** -np.arange(1.0, coef.den.size),
         [1 / w0] if structure.delay else [],
     ])
-    return phys, iterations, result.nfev, cov_n * np.outer(scale, scale)
+    return phys, iterations, nfev, cov_n * np.outer(scale, scale), notes
+
+
+def _grid_denominators(s: np.ndarray, structure: ModelStructure) -> list[np.ndarray]:
+    """Start denominators D(s) (ascending, D(0) = 1) on a small grid over the band.
+
+    Real poles (time constants) and complex pairs (resonances, damping 0.05 and 0.3) at
+    :data:`_GRID_POINTS` log-spaced frequencies from a decade below to a decade above the
+    band (normalised units); at most :data:`_MAX_STARTS` combinations.
+    """
+    n = structure.n_free_den
+    if n == 0 or n > 4:
+        return []
+    lo, hi = float(np.min(s.imag)), float(np.max(s.imag))
+    grid = np.geomspace(lo / 10, hi * 10, _GRID_POINTS)
+    pairs = [(wn, z) for wn in grid for z in (0.05, 0.3)]
+    P = np.polynomial.polynomial
+
+    def quad(wn: float, z: float) -> np.ndarray:
+        return np.array([1.0, 2 * z / wn, 1 / wn**2])
+
+    out: list[np.ndarray] = []
+    if n == 1:
+        out = [np.array([1.0, 1 / wn]) for wn in np.geomspace(lo / 10, hi * 10, _GRID_POINTS_1)]
+    elif n == 2:
+        out = [quad(wn, z) for wn, z in pairs]
+    elif n == 3:
+        out = [P.polymul(quad(wn, z), [1.0, 1 / wr]) for wn, z in pairs[::2] for wr in grid[::2]]
+    else:
+        out = [P.polymul(quad(a, 0.05), quad(b, 0.05))
+               for i, a in enumerate(grid) for b in grid[i + 1:]]
+    return out[:_MAX_STARTS]
+
+
+def _numerator_for(
+    s: np.ndarray, H: np.ndarray, w: np.ndarray, structure: ModelStructure,
+    den: np.ndarray, delay: float,
+) -> np.ndarray:
+    """The output-error optimal N(s) for a fixed D(s) and delay (linear least squares)."""
+    k = structure.integrators
+    base = np.exp(-s * delay) / (np.polynomial.polynomial.polyval(s, den) * s**k)
+    A = np.stack([base * s**i for i in range(structure.num_order + 1)], axis=1) * w[:, None]
+    b = H * w
+    x, *_ = np.linalg.lstsq(np.concatenate([A.real, A.imag]), np.concatenate([b.real, b.imag]),
+                            rcond=None)
+    return x
+
+
+def _multi_start(
+    s: np.ndarray, H: np.ndarray, w: np.ndarray, structure: ModelStructure,
+    start: Coefficients,
+) -> tuple[Refinement, int]:
+    """Refine from the SK start and from a grid of starts; keep the lowest cost.
+
+    The output-error cost of a rational model is not convex: from the SK start alone the
+    refinement can stop in a local minimum (a mis-specified model, e.g. a delay the
+    structure lacks, 1.7x the global optimum with K of the wrong sign). Each grid start
+    fixes D(s) (:func:`_grid_denominators`) and takes the optimal N(s) for it (a linear
+    solve: the cost profile over the grid); the :data:`_REFINE_STARTS` cheapest are
+    refined like the SK start, and the best refined model wins (ties: the SK start's).
+    """
+    best = refine(s, H, w, structure, start)
+    nfev = best.nfev
+    ranked = []
+    for den in _grid_denominators(s, structure):
+        c = Coefficients(_numerator_for(s, H, w, structure, den, start.delay), den, start.delay)
+        r = weighted_residual(s, H, w, c, structure.integrators)
+        cost = float(r @ r)
+        if np.isfinite(cost):
+            ranked.append((cost, len(ranked), c))
+    for _, _, c in sorted(ranked, key=lambda t: t[:2])[:_REFINE_STARTS]:
+        r = refine(s, H, w, structure, c)
+        nfev += r.nfev
+        if r.cost < best.cost * (1 - 1e-9):
+            best = r
+    return best, nfev
+
+
+def _looks_unstable(
+    s: np.ndarray, H: np.ndarray, w: np.ndarray, structure: ModelStructure, delay: float,
+    stable_cost: float, w0: float,
+) -> list[str]:
+    """A note when an unconstrained fit puts poles in the right half plane and explains
+    the data much better (cost below half the stable model's): the data look unstable."""
+    if structure.n_free_den == 0:
+        return []
+    raw, _ = sanathanan_koerner(s, H, w, structure, delay=delay, reflect=False)
+    poles = np.polynomial.polynomial.polyroots(raw.den) if raw.den.size > 1 else np.empty(0)
+    rhp = poles[poles.real > 0]
+    if rhp.size == 0:
+        return []
+    r = weighted_residual(s, H, w, raw, structure.integrators)
+    cost = float(r @ r)
+    if not (np.isfinite(cost) and cost < 0.5 * stable_cost):
+        return []
+    where = ", ".join(f"{p.real * w0:.3g}{p.imag * w0:+.3g}j" for p in rhp if p.imag >= 0)
+    return [
+        f"data look unstable: an unconstrained fit puts {rhp.size} pole(s) in the right half"
+        f" plane (at {where} rad/s) and misses the data {np.sqrt(stable_cost / cost):.3g}x"
+        " less than any stable model; a stable model of this order cannot describe them"
+    ]
+
+
+def _non_minimum_phase(coef: Coefficients, w0: float, structure: ModelStructure) -> list[str]:
+    """A note when the fitted zeros lie in the right half plane."""
+    if structure.minimum_phase or coef.num.size < 2:
+        return []
+    num = np.trim_zeros(coef.num, "b")
+    if num.size < 2:
+        return []
+    zeros = np.polynomial.polynomial.polyroots(num)
+    rhp = zeros[zeros.real > 1e-9 * np.abs(zeros)]
+    if rhp.size == 0:
+        return []
+    where = ", ".join(f"{z.real * w0:.3g}{z.imag * w0:+.3g}j" for z in rhp if z.imag >= 0)
+    return [
+        f"data look non-minimum-phase: the fitted model has {rhp.size} zero(s) in the right"
+        f" half plane (at {where} rad/s); --minimum-phase forbids them"
+    ]
+
+
+def _looks_non_minimum_phase(
+    s: np.ndarray, H: np.ndarray, w: np.ndarray, structure: ModelStructure,
+    start: Coefficients, constrained_cost: float, w0: float,
+) -> list[str]:
+    """With ``minimum_phase``: a note when free zeros go to the right half plane and fit
+    the data much better (cost below half): the data look non-minimum-phase."""
+    free = replace(structure, minimum_phase=False)
+    r = refine(s, H, w, free, start)
+    if not (np.isfinite(r.cost) and r.cost < 0.5 * constrained_cost):
+        return []
+    notes = _non_minimum_phase(r.coef, w0, free)
+    return [n.replace("; --minimum-phase forbids them", f"; with --minimum-phase the model"
+                      f" misses the data {np.sqrt(constrained_cost / r.cost):.3g}x more")
+            for n in notes]
+
+
+def _check_degenerate(
+    coef: Coefficients, s: np.ndarray, w0: float, structure: ModelStructure, where: str,
+    notes: list[str],
+) -> None:
+    """Refuse a model whose poles sit on the pole rule's bound or far outside the band.
+
+    A pole pair pinned at the damping floor :data:`ZETA_MIN` is a stable stand-in for an
+    unstable (or undamped) one; a pole far outside the band (more than a factor
+    :data:`_FAR_OUTSIDE` beyond its edges) is a pole the data do not determine. Either
+    is a degenerate model: never stored silently.
+    """
+    if coef.den.size < 2:
+        return
+    poles = np.polynomial.polynomial.polyroots(coef.den)
+    lo, hi = float(np.min(s.imag)), float(np.max(s.imag))
+    hint = f" ({notes[0]})" if notes else ""
+    for p in poles:
+        mag = abs(p)
+        if abs(p.imag) > 1e-9 * mag and -p.real / mag < _FLOOR_FACTOR * ZETA_MIN:
+            raise FrfidError(
+                f"{where}: order {structure.order}: a pole pair at"
+                f" {mag * w0 / (2 * np.pi):.4g} Hz reached the minimum damping {ZETA_MIN:g} of"
+                f" the pole rule: the data do not support a stable model of this order{hint};"
+                " lower --order or narrow the band"
+            )
+        if mag > _FAR_OUTSIDE * hi or mag < lo / _FAR_OUTSIDE:
+            raise FrfidError(
+                f"{where}: order {structure.order}: a pole at {-mag * w0:.3g} rad/s lies far"
+                f" outside the fitted band ({lo * w0:.3g}..{hi * w0:.3g} rad/s): the data do"
+                f" not determine it{hint}; lower --order"
+            )
 
 
 def _check_cancellation(

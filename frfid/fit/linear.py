@@ -88,6 +88,7 @@ def sanathanan_koerner(
     delay: float = 0.0,
     max_iter: int = 30,
     rtol: float = 1e-9,
+    reflect: bool = True,
 ) -> tuple[Coefficients, int]:
     """Sanathanan-Koerner iterations started from the Levy solution.
 
@@ -99,6 +100,9 @@ def sanathanan_koerner(
         Maximum number of linear solves.
     rtol : float
         Stop when the denominator coefficients change by less than this (relative).
+    reflect : bool
+        Reflect right-half-plane poles of the result (default); ``False`` returns the
+        unconstrained iterate (used to tell whether the data look unstable).
 
     Returns
     -------
@@ -127,7 +131,8 @@ def sanathanan_koerner(
         change = np.linalg.norm(coef.den - den_prev) / max(np.linalg.norm(coef.den), 1e-300)
         if change < rtol:
             break
-    coef.den = reflect_unstable(coef.den)
+    if reflect:
+        coef.den = reflect_unstable(coef.den)
     return coef, iterations
 
 

@@ -13,10 +13,12 @@ included, so the report's joint model K / (s (tau s + 1)) is ``0/2`` with one in
 
 The nonlinear refinement works on an unconstrained vector ``theta`` in which the
 denominator is a product of quadratic factors ``1 + a1 s + a2 s^2`` (and one linear
-factor ``1 + c s`` when its degree is odd) with every coefficient ``exp(theta_i) > 0``:
-a polynomial with positive coefficients of degree <= 2 is Hurwitz, so every model this
-parametrisation can express is stable. With ``minimum_phase`` the numerator is
-parametrised the same way times a free gain.
+factor ``1 + c s`` when its degree is odd) with ``a2 = exp(theta_2)``,
+``a1 = 2 sqrt(a2) (ZETA_MIN + exp(theta_1))`` and ``c = exp(theta)``: every quadratic
+factor has relative damping above :data:`ZETA_MIN` (1e-3) and every real pole is strictly
+negative, so every model this parametrisation can express is stable with a margin (the
+pole rule of docs/FIT.md; the fixed integrators are the only poles on the axis). With
+``minimum_phase`` the numerator is parametrised the same way times a free gain.
 """
 
 from __future__ import annotations
@@ -31,6 +33,7 @@ from frfid.errors import FrfidError
 __all__ = [
     "JOINT_MODEL",
     "MAX_ORDER",
+    "ZETA_MIN",
     "Coefficients",
     "ModelStructure",
     "coefficients_to_theta",
@@ -43,6 +46,9 @@ __all__ = [
 ]
 
 MAX_ORDER = 12
+# Minimum relative damping of a fitted complex pole (or zero, with minimum_phase) pair:
+# the pole rule. Lightly damped structures are ~1e-3..1e-2; a fit pinned here is refused.
+ZETA_MIN = 1e-3
 _ORDER_RE = re.compile(r"^\s*(\d+)\s*/\s*(\d+)\s*$")
 # Smallest factor coefficient relative to the largest one allowed in theta (log of 0 is -inf)
 _TINY = 1e-9
@@ -258,7 +264,12 @@ def _factor_theta(poly_asc: np.ndarray) -> np.ndarray:
     theta = []
     for fac in _stable_factors(roots):
         scale = np.max(np.abs(fac[1:]))
-        theta.extend(np.log(np.maximum(fac[1:], _TINY * scale)))
+        a = np.maximum(fac[1:], _TINY * scale)
+        if a.size == 2:  # 1 + a1 s + a2 s^2: store log a2 and log(zeta - ZETA_MIN)
+            zeta = a[0] / (2 * np.sqrt(a[1]))
+            theta.extend([np.log(max(zeta - ZETA_MIN, _TINY)), np.log(a[1])])
+        else:
+            theta.extend(np.log(a))
     return np.array(theta)
 
 
@@ -269,7 +280,9 @@ def _theta_poly(theta: np.ndarray, degree: int) -> np.ndarray:
     poly = np.array([1.0])
     i = 0
     for _ in range(degree // 2):
-        poly = np.polynomial.polynomial.polymul(poly, [1.0, coef[i], coef[i + 1]])
+        a2 = coef[i + 1]
+        a1 = 2 * np.sqrt(a2) * (ZETA_MIN + coef[i])
+        poly = np.polynomial.polynomial.polymul(poly, [1.0, a1, a2])
         i += 2
     if degree % 2:
         poly = np.polynomial.polynomial.polymul(poly, [1.0, coef[i]])

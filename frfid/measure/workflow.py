@@ -530,7 +530,7 @@ def measure_record_to_file(
     settings["routes"] = {"H": ROUTE_NOTES["H"]}
     label = f"{output} / {input}"
     rows = summarize(frf, band_hz=band, names=[label])
-    _add_resolution_warnings(rows, frf, settings, rec.fs_hz, [label])
+    _add_resolution_warnings(rows, frf, settings, rec.fs_hz, [label], n_samples=n)
     excitation_json = dict(rec.excitation)
     if info is not None:
         excitation_json["multisine"] = {
@@ -574,7 +574,7 @@ def measure_record_to_file(
 
 def _add_resolution_warnings(
     rows: list[dict[str, Any]], frf: FRF, settings: dict[str, Any], fs_hz: float,
-    names: list[str],
+    names: list[str], n_samples: int | None = None,
 ) -> None:
     """Append Welch resolution warnings (:mod:`frfid.resolution`) to each row."""
     if settings.get("method") != "welch":
@@ -582,7 +582,8 @@ def _add_resolution_warnings(
     for j, (row, name) in enumerate(zip(rows, names, strict=False)):
         coh = None if frf.coherence is None else frf.coherence[j, j]
         row.setdefault("warnings", []).extend(welch_resolution_warnings(
-            name, frf.freq_hz, frf.H[j, j], coh, fs_hz, int(settings["nperseg"])))
+            name, frf.freq_hz, frf.H[j, j], coh, fs_hz, int(settings["nperseg"]),
+            n_samples=n_samples))
 
 
 def plot(result: MeasureResult, folder: str | Path) -> list[Path]:
