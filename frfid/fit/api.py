@@ -271,8 +271,8 @@ def _fit_core(
     if not (np.all(np.isfinite(coef.num)) and np.all(np.isfinite(coef.den))):
         raise FrfidError(f"{where}: the fit diverged; lower --order or narrow the band")
     notes = _looks_unstable(s, Hn, wn, structure, delay0, result.cost, w0)
-    _check_degenerate(coef, s, w0, structure, where, notes)
     _check_cancellation(coef, w0, structure, where)
+    _check_degenerate(coef, s, w0, structure, where, notes)
     notes += _non_minimum_phase(coef, w0, structure)
     if structure.minimum_phase:
         notes += _looks_non_minimum_phase(s, Hn, wn, structure, start, result.cost, w0)
