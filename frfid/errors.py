@@ -26,3 +26,8 @@ class FrfidError(Exception):
     ...
     frfid.errors.FrfidError: slave.toml: joints[1].tau_s: expected a positive number, got -1
     """
+
+    def __init__(self, message: object = "", *args: object) -> None:
+        # A value quoted in a message (a numpy array's repr, a file's text) may hold line
+        # breaks; the promise is one line, so they are folded here, once for every caller.
+        super().__init__(" ".join(str(message).split()), *args)

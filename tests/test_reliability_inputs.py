@@ -307,3 +307,12 @@ def test_copy_of_real_record_is_not_touched_by_a_failing_import(tmp_path) -> Non
         measure_record_to_file(rec, excitation="nope", input="x", output="y",
                                out=tmp_path / "o.h5")
     assert rec.read_bytes() == before and not (tmp_path / "o.h5").exists()
+
+
+def test_error_message_with_line_breaks_is_one_line() -> None:
+    """A quoted value whose repr spans lines (a long numpy array) still gives one line."""
+    value = np.arange(40.0)
+    assert "\n" in repr(value)
+    err = FrfidError(f"a.h5: /frf.attrs['fs']: expected a number, got {value!r}")
+    assert "\n" not in str(err)
+    assert str(err).startswith("a.h5: /frf.attrs['fs']: expected a number, got array([")
