@@ -90,8 +90,8 @@ def _vector(name: str, a: np.ndarray | None, size: int, where: str) -> np.ndarra
 
 
 def fit_frf(
-    freq_hz: np.ndarray,
-    H: np.ndarray,
+    freq_hz: np.ndarray | FRF,
+    H: np.ndarray | None = None,
     H_std: np.ndarray | None = None,
     coherence: np.ndarray | None = None,
     *,
@@ -107,15 +107,21 @@ def fit_frf(
     min_coherence: float = DEFAULT_MIN_COHERENCE,
     max_rel_std: float = DEFAULT_MAX_REL_STD,
     element: tuple[int, int] = (0, 0),
-    known_delay_s: float = 0.0,
+    known_delay_s: float | None = None,
     where: str = "FRF",
 ) -> FitResult:
     """Fit a continuous-time transfer function to one SISO FRF.
 
+    Give either an :class:`~frfid.frf.FRF` (e.g. from :func:`frfid.fileformat.read_frf`)
+    or arrays. With an FRF the element ``element`` is fitted with the FRF's ``H_std`` and
+    coherence and its hold delay (:attr:`FRF.hold_delay_s`) removed, exactly as
+    ``frfid fit`` does: ``fit_frf(read_frf(path))`` gives the CLI's numbers.
+
     Parameters
     ----------
-    freq_hz : ndarray, shape (F,)
-        Frequency lines in Hz, increasing.
+    freq_hz : ndarray, shape (F,), or FRF
+        Frequency lines in Hz, increasing; or an FRF (then ``H``, ``H_std`` and
+        ``coherence`` come from it and must not be given).
     H : ndarray, shape (F,), complex
         The FRF (any units; a joint's is rad/(N m)).
     H_std : ndarray, shape (F,), optional
@@ -145,10 +151,11 @@ def fit_frf(
         Lines with ``H_std / |H|`` above this are not fitted (``inf`` keeps every line).
     element : (int, int)
         (output, input), 0-based; names the result.
-    known_delay_s : float
+    known_delay_s : float, optional
         A delay known beforehand, s (e.g. the zero-order hold's half sample period of a
-        sampled rig): removed from the data before the fit; not part of the model
-        (``FitResult.known_delay_s`` records it).
+        held command input): removed from the data before the fit; not part of the model
+        (``FitResult.known_delay_s`` records it). Default: the FRF's ``hold_delay_s``
+        with an FRF, 0 with arrays.
     where : str
         Names the data in error messages.
 
@@ -170,7 +177,30 @@ def fit_frf(
     >>> r = fit_frf(f, H * (1 + 0.01 * np.random.default_rng(0).standard_normal(100)))
     >>> abs(r.value("tau") / 0.1 - 1) < 0.01
     True
+    >>> frf = FRF(f, (1.25 / (s * (0.1 * s + 1)))[None, None], fs_hz=4000.0,
+    ...           input_kind="command")
+    >>> r = fit_frf(frf)  # the hold delay 1/(2 fs) is removed, as frfid fit does
+    >>> r.known_delay_s
+    0.000125
     """
+    if isinstance(freq_hz, FRF):
+        if H is not None or H_std is not None or coherence is not None:
+            raise FrfidError(f"{where}: give an FRF or arrays (freq_hz, H, ...), not both")
+        frf, (i, j) = freq_hz, element
+        n_out, n_in = frf.shape
+        if not (0 <= i < n_out and 0 <= j < n_in):
+            raise FrfidError(f"{where}: element {element}: the FRF is {n_out} x {n_in}")
+
+        def pick(a: np.ndarray | None) -> np.ndarray | None:
+            return None if a is None else a[i, j, :]
+
+        freq_hz, H, H_std, coherence = frf.freq_hz, frf.H[i, j, :], pick(frf.H_std), pick(
+            frf.coherence)
+        if known_delay_s is None:
+            known_delay_s = frf.hold_delay_s
+    if H is None:
+        raise FrfidError(f"{where}: H: missing (give arrays freq_hz, H or an FRF)")
+    known_delay_s = 0.0 if known_delay_s is None else float(known_delay_s)
     freq_hz = np.asarray(freq_hz, dtype=float)
     F = freq_hz.size
     if freq_hz.ndim != 1 or F == 0 or not np.all(np.isfinite(freq_hz)) or np.any(freq_hz <= 0):

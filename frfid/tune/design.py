@@ -34,8 +34,9 @@ import control
 import numpy as np
 
 from frfid.errors import FrfidError
+from frfid.frf import FRF
 from frfid.tune.chain import Chain, chain_from_params
-from frfid.tune.margins import count_integrators, tf_response
+from frfid.tune.margins import coherent_lines, count_integrators, tf_response
 from frfid.tune.structure import ControllerParams, controller_response
 
 __all__ = [
@@ -366,17 +367,18 @@ def design_on_model(
 
 
 def design_on_frf(
-    freq_hz: np.ndarray,
-    h: np.ndarray,
-    spec: DesignSpec,
+    freq_hz: np.ndarray | FRF,
+    h: np.ndarray | DesignSpec,
+    spec: DesignSpec | None = None,
     n_integrators: int | None = None,
 ) -> Design:
     """Design directly on measured FRF lines (non-parametric).
 
     Parameters
     ----------
-    freq_hz : array_like, shape (F,)
-        Increasing lines, Hz.
+    freq_hz : array_like, shape (F,), or FRF
+        Increasing lines, Hz; or an FRF, then called ``design_on_frf(frf, spec)``: its
+        element (0, 0) on the lines with coherence >= 0.8 (as ``frfid tune --on frf``).
     h : array_like, shape (F,), complex
         H(j 2 pi f), rad/(N m).
     spec : DesignSpec
@@ -395,6 +397,11 @@ def design_on_frf(
     >>> abs(d.predicted_phase_margin_deg - 45) < 1e-9
     True
     """
+    if isinstance(freq_hz, FRF):  # design_on_frf(frf, spec): its coherent (0, 0) lines
+        spec = h if isinstance(h, DesignSpec) else spec
+        freq_hz, h = coherent_lines(freq_hz)
+    if not isinstance(spec, DesignSpec):
+        raise FrfidError("design: spec: expected a DesignSpec")
     f = np.asarray(freq_hz, dtype=float)
     h = np.asarray(h, dtype=complex)
     if f.ndim != 1 or h.shape != f.shape or f.size < 2:
@@ -416,8 +423,10 @@ def design_controller(
 
     Parameters
     ----------
-    plant : control.TransferFunction or control.FrequencyResponseData
-        SISO plant, continuous; an FRD's omega is in rad/s.
+    plant : control.TransferFunction, control.FrequencyResponseData or FRF
+        SISO plant, continuous; an FRD's omega is in rad/s. An :class:`~frfid.frf.FRF`
+        (e.g. :func:`frfid.fileformat.read_frf`) is used as ``frfid tune --on frf`` uses
+        it: element (0, 0), the lines with coherence >= 0.8.
     bandwidth_hz, phase_margin_deg, integrator_ratio, lowpass_ratio, max_lead_ratio
         See :class:`DesignSpec`.
 
@@ -437,6 +446,9 @@ def design_controller(
     """
     spec = DesignSpec(bandwidth_hz, phase_margin_deg, integrator_ratio, lowpass_ratio,
                       max_lead_ratio)
+    if isinstance(plant, FRF):
+        f, h = coherent_lines(plant)
+        return design_on_frf(f, h, spec)
     if isinstance(plant, control.FrequencyResponseData):
         if plant.ninputs != 1 or plant.noutputs != 1:
             raise FrfidError("FRF: expected a SISO FrequencyResponseData")

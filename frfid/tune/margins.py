@@ -29,16 +29,20 @@ model; it has no Nyquist count for data and no upper/lower split, hence this mod
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass, field
+from typing import Any
 
 import control
 import numpy as np
 from scipy.optimize import brentq, minimize_scalar
 
 from frfid.errors import FrfidError
+from frfid.frf import FRF
 
 __all__ = [
+    "DEFAULT_MIN_COHERENCE",
     "LoopMargins",
     "closed_loop_poles",
+    "coherent_lines",
     "count_integrators",
     "count_unstable_poles",
     "margins_from_frf",
@@ -49,6 +53,7 @@ __all__ = [
 ]
 
 _M3DB = 1 / np.sqrt(2)
+DEFAULT_MIN_COHERENCE = 0.8  # as frfid.tune.store and frfid tune --min-coherence
 
 
 @dataclass
@@ -351,23 +356,41 @@ def nyquist_unstable_poles(
 
 # --------------------------------------------------------------------------- data
 def margins_from_frf(
-    freq_hz: np.ndarray,
-    L: np.ndarray,
-    n_integrators: int,
+    freq_hz: np.ndarray | FRF,
+    L: Any,
+    n_integrators: int | None = None,
     n_unstable_open_loop: int = 0,
+    *,
+    element: tuple[int, int] = (0, 0),
+    min_coherence: float = DEFAULT_MIN_COHERENCE,
 ) -> LoopMargins:
     """Margins of a loop known on measured lines only (non-parametric).
 
+    Two forms: arrays (``freq_hz``, the open loop ``L``, ``n_integrators``), or an
+    :class:`~frfid.frf.FRF` and the **controller** as ``L`` (a
+    :class:`control.TransferFunction`, a :class:`frfid.tune.chain.Chain` or its values
+    on the FRF's lines). With an FRF the plant is element ``element``, only the lines
+    with coherence >= ``min_coherence`` (default 0.8, as ``frfid tune``) are used, the
+    integrators are counted as ``frfid tune`` counts them, and a gain crossover that
+    exists only on the left-out (unexcited, noise) lines is an error, not a result:
+    ``margins_from_frf(read_frf(path), C)`` gives the FRF column of ``frfid tune``.
+
     Parameters
     ----------
-    freq_hz : array_like, shape (F,)
-        Strictly increasing, positive frequencies, Hz.
-    L : array_like, shape (F,), complex
+    freq_hz : array_like, shape (F,), or FRF
+        Strictly increasing, positive frequencies, Hz; or an FRF.
+    L : array_like, shape (F,), complex; or the controller (with an FRF)
         Open-loop response H(j w) C(j w) at those lines.
-    n_integrators : int
-        Poles of L at s = 0 (for the Nyquist count and |T(0)| = 1).
+    n_integrators : int, optional
+        Poles of L at s = 0 (for the Nyquist count and |T(0)| = 1); required with
+        arrays, default with an FRF: the plant's (from its lowest lines) plus the
+        controller's.
     n_unstable_open_loop : int
         Open-loop RHP poles (0 for a plant that is stable apart from its integrators).
+    element : (int, int)
+        With an FRF: (output, input), 0-based.
+    min_coherence : float
+        With an FRF: lines below this coherence are left out (0 keeps all).
 
     Returns
     -------
@@ -384,6 +407,11 @@ def margins_from_frf(
     >>> round(m.phase_margin_deg, 1), m.stable
     (51.8, True)
     """
+    if isinstance(freq_hz, FRF):
+        return _margins_on_frf(freq_hz, L, n_integrators, n_unstable_open_loop, element,
+                               min_coherence)
+    if n_integrators is None:
+        raise FrfidError("margins: n_integrators: required with arrays (freq_hz, L)")
     f = np.asarray(freq_hz, dtype=float)
     L = np.asarray(L, dtype=complex)
     if f.ndim != 1 or L.shape != f.shape or f.size < 3:
@@ -451,6 +479,61 @@ def margins_from_frf(
         stability_method=method,
         freq_range_hz=(float(f[0]), float(f[-1])),
     )
+
+
+def coherent_lines(
+    frf: FRF, element: tuple[int, int] = (0, 0), min_coherence: float = DEFAULT_MIN_COHERENCE,
+) -> tuple[np.ndarray, np.ndarray]:
+    """The lines of one FRF element that ``frfid tune`` uses: finite, non-zero, coherence
+    >= ``min_coherence`` (when the FRF has coherence). Returns (freq_hz, h)."""
+    i, j = element
+    h = frf.H[i, j]
+    keep = np.isfinite(h) & (h != 0)
+    if frf.coherence is not None and min_coherence > 0:
+        coh = np.nan_to_num(np.asarray(frf.coherence[i, j], float), nan=0.0)
+        keep &= coh >= min_coherence
+    return frf.freq_hz[keep], h[keep]
+
+
+def _controller_values(controller: Any, freq_hz: np.ndarray) -> tuple[np.ndarray, int]:
+    """C(j 2 pi f) on the lines and C's poles at s = 0."""
+    if isinstance(controller, control.TransferFunction):
+        return tf_response(controller, 2 * np.pi * freq_hz), count_integrators(controller)
+    if hasattr(controller, "freqresp") and hasattr(controller, "tf"):  # a tune.chain.Chain
+        return np.asarray(controller.freqresp(freq_hz)), count_integrators(controller.tf())
+    raise FrfidError(
+        "margins: with an FRF, L is the controller: a control.TransferFunction or a"
+        f" frfid.tune.chain.Chain, got {type(controller).__name__}"
+    )
+
+
+def _margins_on_frf(
+    frf: FRF, controller: Any, n_integrators: int | None, n_unstable: int,
+    element: tuple[int, int], min_coherence: float,
+) -> LoopMargins:
+    from frfid.tune.design import estimate_integrators
+
+    f, h = coherent_lines(frf, element, min_coherence)
+    if f.size < 3:
+        raise FrfidError(
+            f"margins: FRF element {element}: {f.size} line(s) with coherence >="
+            f" {min_coherence:g}; expected at least 3"
+        )
+    C, c_int = _controller_values(controller, f)
+    m_int = estimate_integrators(f, h) + c_int if n_integrators is None else n_integrators
+    m = margins_from_frf(f, h * C, m_int, n_unstable)
+    if not m.crossovers_hz and min_coherence > 0:
+        f_all, h_all = coherent_lines(frf, element, 0.0)
+        C_all, _ = _controller_values(controller, f_all)
+        m_all = margins_from_frf(f_all, h_all * C_all, m_int, n_unstable)
+        if m_all.crossovers_hz:
+            where = ", ".join(f"{c:.4g}" for c in m_all.crossovers_hz)
+            raise FrfidError(
+                f"margins: the only gain crossover(s) ({where} Hz) lie on lines with"
+                f" coherence < {min_coherence:g} (unexcited, noise):"
+                " not a result; widen the excitation band or lower the controller gain"
+            )
+    return m
 
 
 # --------------------------------------------------------------------------- model
