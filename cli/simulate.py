@@ -13,6 +13,7 @@ from typing import Annotated, Any
 import typer
 from rich.table import Table
 
+from frfid.describe import strict_json
 from frfid_cli.common import console, print_json, progress_bar, user_errors
 
 __all__ = ["register"]
@@ -37,17 +38,6 @@ _LABELS = {
     "within_boundary_layer": "penetration within boundary layer",
 }
 _PROVENANCE = {"report": "printed", "reconstructed": "reconstr."}
-
-
-def _clean(value: Any) -> Any:
-    """NaN/inf -> None so that --json prints strict JSON."""
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    if isinstance(value, dict):
-        return {k: _clean(v) for k, v in value.items()}
-    if isinstance(value, list | tuple):
-        return [_clean(v) for v in value]
-    return value
 
 
 def _fmt(value: Any, unit: str) -> str:
@@ -227,7 +217,7 @@ def register(app: typer.Typer) -> None:
                 message=update.say, progress=update,
             )
         if json:
-            print_json(_clean(sim))
+            print_json(strict_json(sim))
         else:
             _print_simulation(sim)
 
@@ -275,7 +265,7 @@ def register(app: typer.Typer) -> None:
                 message=update.say, progress=update,
             )
         if json:
-            print_json(_clean(report))
+            print_json(strict_json(report))
             return
         _print_stages(report)
         _print_simulation(report["simulate"])

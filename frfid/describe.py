@@ -19,7 +19,7 @@ import math
 from pathlib import Path
 from typing import Any
 
-__all__ = ["describe", "format_metric", "summary_lines"]
+__all__ = ["describe", "format_metric", "strict_json", "summary_lines"]
 
 
 def describe(path: str | Path) -> dict[str, Any]:
@@ -58,7 +58,7 @@ def describe(path: str | Path) -> dict[str, Any]:
             contents.pop(env, None)
         info["groups"] = [g for g in info.get("groups", []) if g not in info["results"][
             "environments"]]
-    return _finite(info)
+    return strict_json(info)
 
 
 def _root_kind(path: str | Path) -> str | None:
@@ -69,14 +69,14 @@ def _root_kind(path: str | Path) -> str | None:
     return kind.decode() if isinstance(kind, bytes) else (None if kind is None else str(kind))
 
 
-def _finite(value: Any) -> Any:
+def strict_json(value: Any) -> Any:
     """NaN/inf -> None, so that ``--json`` is strict JSON."""
     if isinstance(value, float) and not math.isfinite(value):
         return None
     if isinstance(value, dict):
-        return {k: _finite(v) for k, v in value.items()}
+        return {k: strict_json(v) for k, v in value.items()}
     if isinstance(value, list | tuple):
-        return [_finite(v) for v in value]
+        return [strict_json(v) for v in value]
     return value
 
 
