@@ -102,8 +102,11 @@ def _run(argv: list[str] | None) -> int:
         typer.echo(f"frfid: error: frfid {args[0]}: {_NEEDS_ARGUMENTS[args[0]]} "
                    f"(see 'frfid {args[0]} --help')", err=True)
         return 2
+    from frfid.h5check import check_session
+
     try:
-        code = command.main(args=args, prog_name="frfid", standalone_mode=False)
+        with check_session():
+            code = command.main(args=args, prog_name="frfid", standalone_mode=False)
     except typer.Abort:
         typer.echo("frfid: aborted", err=True)
         code = 130

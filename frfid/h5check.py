@@ -11,16 +11,26 @@ every stage's reader gets it:
   declares 2**40 lines) is refused before anything is allocated, as is one above
   :data:`MAX_DATASET_BYTES`.
 
+Inside :func:`check_session` (every CLI command and every ``run_<stage>`` call holds one)
+a file is checked once: a later open of the same file (same device, inode, size, mtime
+and ctime, taken from the open descriptor) skips the walk. frfid replaces files
+atomically (a new inode), so a file frfid changed is checked again; the stage workflows
+open one file many times (the warm pipeline opened its three files 41 times, 2-3 s).
+
 The typed accessors (:func:`attr_float`, :func:`attr_text`, :func:`read_array`) validate
 type, shape, dtype, finiteness and size, and name ``file: /group/member`` in the error.
 """
 
 from __future__ import annotations
 
+import contextvars
+import functools
 import math
 import os
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from pathlib import Path
-from typing import Any
+from typing import Any, ParamSpec, TypeVar
 
 import h5py
 import numpy as np
@@ -36,6 +46,8 @@ __all__ = [
     "check_dataset",
     "check_file",
     "check_frf_group",
+    "check_session",
+    "in_check_session",
     "read_array",
 ]
 
@@ -51,14 +63,80 @@ MAX_MEMBERS = 100_000
 _MAX_DEPTH = 32
 
 
+#: Identities of the files checked in the current :func:`check_session` (None: outside one).
+_CHECKED: contextvars.ContextVar[set[tuple[int, ...]] | None] = contextvars.ContextVar(
+    "frfid_h5check_checked", default=None
+)
+
+
+@contextmanager
+def check_session() -> Iterator[None]:
+    """Within the block, :func:`check_file` checks each distinct file once.
+
+    A file is the same when the descriptor HDF5 opened has the same device, inode, size,
+    mtime and ctime (nanoseconds) as one already checked; any change to the file, or its
+    replacement, checks it again. Sessions nest (the outermost one holds the record); a
+    thread started inside does not share it. Outside a session every open is checked.
+
+    Examples
+    --------
+    >>> with check_session():
+    ...     pass  # open_for_reading(...) calls here check each file once
+    """
+    if _CHECKED.get() is not None:
+        yield
+        return
+    token = _CHECKED.set(set())
+    try:
+        yield
+    finally:
+        _CHECKED.reset(token)
+
+
+_P = ParamSpec("_P")
+_R = TypeVar("_R")
+
+
+def in_check_session(func: Callable[_P, _R]) -> Callable[_P, _R]:
+    """Decorator: run ``func`` inside a :func:`check_session` (the stage workflows use it)."""
+
+    @functools.wraps(func)
+    def wrapper(*args: _P.args, **kwargs: _P.kwargs) -> _R:
+        with check_session():
+            return func(*args, **kwargs)
+
+    return wrapper
+
+
+def _identity(f: h5py.File) -> tuple[int, ...] | None:
+    """The open file's (device, inode, size, mtime ns, ctime ns), or None if unknown."""
+    try:
+        st = os.fstat(f.id.get_vfd_handle())
+    except (OSError, TypeError, ValueError, RuntimeError):
+        return None
+    return (st.st_dev, st.st_ino, st.st_size, st.st_mtime_ns, st.st_ctime_ns)
+
+
 def check_file(f: h5py.File, path: str | Path) -> None:
     """Refuse newer format versions, external/broken links and impossible datasets.
+
+    Inside a :func:`check_session`, a file already checked there is not walked again.
 
     Raises
     ------
     FrfidError
         The message names the file and the member.
     """
+    checked = _CHECKED.get()
+    key = _identity(f) if checked is not None else None
+    if key is not None and key in checked:
+        return
+    _check_file(f, path)
+    if key is not None:
+        checked.add(key)
+
+
+def _check_file(f: h5py.File, path: str | Path) -> None:
     from frfid.fileformat import FORMAT_NAME, FORMAT_VERSION
 
     path = Path(path)

@@ -20,6 +20,7 @@ from typing import Any
 
 from frfid import defaults
 from frfid.errors import FrfidError
+from frfid.h5check import in_check_session
 from frfid.progress import compile_notice
 from frfid.simulate.inputs import has_group
 from frfid.simulate.store import ENVIRONMENTS
@@ -91,6 +92,7 @@ def plan_measurement(
     )
 
 
+@in_check_session
 def run_pipeline(
     *,
     data_dir: str | Path = defaults.DATA_DIR,

@@ -12,6 +12,7 @@ from typing import Any
 
 from frfid import defaults
 from frfid.errors import FrfidError
+from frfid.h5check import in_check_session
 from frfid.workflow.common import Progress, check_plot_folder
 
 __all__ = ["FitOptions", "FitStageResult", "run_fit"]
@@ -101,6 +102,7 @@ class FitStageResult:
         }
 
 
+@in_check_session
 def run_fit(
     path: str | Path, options: FitOptions = FitOptions(), *, progress: Progress | None = None
 ) -> FitStageResult:

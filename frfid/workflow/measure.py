@@ -23,6 +23,7 @@ from frfid import defaults
 from frfid.errors import FrfidError, named_in
 from frfid.fileformat import check_output
 from frfid.frf import FRF
+from frfid.h5check import in_check_session
 from frfid.inputkind import COMMAND, MEASURED, check_input_kind
 from frfid.limits import (
     MAX_ABS_SIGNAL,
@@ -272,6 +273,7 @@ def default_measure_path(options: MeasureOptions) -> Path:
     return defaults.DATA_DIR / f"{load_robot(options.robot).name}.h5"  # type: ignore[arg-type]
 
 
+@in_check_session
 def run_measure(
     path: str | Path | None,
     options: MeasureOptions,

@@ -20,6 +20,7 @@ from typing import Any
 
 from frfid import defaults
 from frfid.errors import FrfidError
+from frfid.h5check import in_check_session
 from frfid.progress import compile_notice
 from frfid.simulate.inputs import SimInputs, check_input_roles, has_group, read_stored_inputs
 from frfid.simulate.metrics import comparison_rows, compute_metrics, load_report_results
@@ -413,6 +414,7 @@ def gather_inputs(
     return inputs
 
 
+@in_check_session
 def run_simulate(
     path: str | Path | None,
     options: SimulateOptions = SimulateOptions(),

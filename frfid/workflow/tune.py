@@ -12,6 +12,7 @@ from typing import Any
 
 from frfid import defaults
 from frfid.errors import FrfidError
+from frfid.h5check import in_check_session
 from frfid.workflow.common import Progress, check_plot_folder
 
 __all__ = ["TuneOptions", "TuneStageResult", "run_tune"]
@@ -115,6 +116,7 @@ class TuneStageResult:
             raise FrfidError("not saved: " + "; ".join(self.problems))
 
 
+@in_check_session
 def run_tune(
     path: str | Path, options: TuneOptions = TuneOptions(), *, progress: Progress | None = None
 ) -> TuneStageResult:
