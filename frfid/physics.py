@@ -20,7 +20,7 @@ import math
 
 import numpy as np
 
-__all__ = ["TANH_SATURATES", "joint_torque"]
+__all__ = ["TANH_SATURATES", "friction_torque", "joint_torque"]
 
 # tanh(z) is exactly +-1 in double precision for |z| > 19.1: skip the libm call there
 TANH_SATURATES = 19.1
@@ -69,3 +69,28 @@ def joint_torque(M: np.ndarray, u: np.ndarray, coulomb: np.ndarray, vf: float, q
         else:
             w -= c * math.tanh(z)
     return w
+
+
+def friction_torque(coulomb: np.ndarray, vf: float, qdot: float, i: int) -> float:
+    """Joint i's Coulomb friction coulomb_i tanh(qdot / v_f), N m (0 without friction).
+
+    The friction term of :func:`joint_torque`, by the same operations:
+    ``sum_j M[i, j] u[j] - friction_torque(coulomb, vf, qdot, i)`` is
+    ``joint_torque(M, u, coulomb, vf, qdot, i)`` to the last bit (x - (-c) is x + c in
+    IEEE arithmetic, x - 0.0 is x). The simulator evaluates it once per state and the
+    torque part once per torque (:mod:`frfid.simulate.plant`).
+
+    Examples
+    --------
+    >>> float(friction_torque(np.array([0.3, 0.0]), 0.01, 1.0, 0))
+    0.3
+    """
+    c = coulomb[i]
+    if c > 0.0:
+        z = qdot / vf
+        if z > TANH_SATURATES:
+            return c
+        if z < -TANH_SATURATES:
+            return -c
+        return c * math.tanh(z)
+    return 0.0

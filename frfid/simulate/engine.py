@@ -107,7 +107,12 @@ from frfid.simulate.plant import (
     RS_THROUGHPUT,
     RS_VALID,
     RS_Y,
+    W_COMPANION,
+    W_FLAGS,
+    W_LAST,
+    W_SIZE,
     PlantArrays,
+    companion_form,
     contact_height,
     inverse_scalar,
     plant_arrays,
@@ -378,8 +383,8 @@ class Scratch(NamedTuple):
     ----------
     stages_m, stages_s : ndarray, shape (4, 3, nx)
         Each robot's ode3 stages k1, k2, k3 and stage state (:func:`rk3_step`).
-    work : ndarray, shape (2, 7, 3)
-        Each robot's :func:`rk3_step` scratch (master, slave).
+    work : ndarray, shape (2, W_SIZE, 3)
+        Each robot's :func:`rk3_step` scratch (master, slave), with its flags row.
     vec : ndarray, shape (V_SIZE, 3)
         The loop's 3-vectors (rows ``V_*``): encoder angles, J_c, torques, velocities.
     m2s, s2m : ndarray, shape (2, M2S_SIZE) and (2, S2M_SIZE)
@@ -396,7 +401,7 @@ class Scratch(NamedTuple):
 
 def _scratch(nx_master: int, nx_slave: int) -> Scratch:
     return Scratch(np.zeros((4, 3, nx_master)), np.zeros((4, 3, nx_slave)),
-                   np.zeros((2, 7, 3)), np.zeros((V_SIZE, 3)), np.zeros((2, M2S_SIZE)),
+                   np.zeros((2, W_SIZE, 3)), np.zeros((V_SIZE, 3)), np.zeros((2, M2S_SIZE)),
                    np.zeros((2, S2M_SIZE)))
 
 
@@ -685,6 +690,8 @@ def _kernel(k_start, k_stop, settings, master, slave, ctrl, signals, state, out,
     work_s = work[1]
     work_m[4] = 1e9  # no valid reference angle yet
     work_s[4] = 1e9
+    work_m[W_FLAGS, W_COMPANION] = 1.0 if companion_form(mA, mB) else 0.0
+    work_s[W_FLAGS, W_COMPANION] = 1.0 if companion_form(sA, sB) else 0.0
     qm, qs, zero3, jcm, jcs = vec[V_QM], vec[V_QS], vec[V_ZERO], vec[V_JCM], vec[V_JCS]
     tau_o, tau_m, tau_s, tau_p = vec[V_TAU_O], vec[V_TAU_M], vec[V_TAU_S], vec[V_TAU_P]
     e_s, u_m, vm, vs = vec[V_E_S], vec[V_U_M], vec[V_VM], vec[V_VS]
@@ -784,7 +791,10 @@ def _kernel(k_start, k_stop, settings, master, slave, ctrl, signals, state, out,
         rss[RS_VALID] = 0.0
         fm_end = 0.0
         fs_end = 0.0
-        for _ in range(substeps):
+        for step in range(substeps):
+            last = 1.0 if step == substeps - 1 else 0.0  # the torques change after it
+            work_m[W_FLAGS, W_LAST] = last
+            work_s[W_FLAGS, W_LAST] = last
             fm, am_new, cm, cdm, fm_end = rk3_step(
                 xm, u_m, h, mA, mB, mC, mCA, mCA2, mCAB, mM, mcoul, mvf, mmodel, mp,
                 env_mode, am, env, k1m, k2m, k3m, xtm, work_m, rsm,

@@ -39,7 +39,7 @@ from frfid.errors import FrfidError
 from frfid.jitcache import maybe_jit
 from frfid.kinematics import parallel3 as _parallel3
 from frfid.kinematics import serial3r as _serial3r
-from frfid.physics import joint_torque
+from frfid.physics import friction_torque
 from frfid.robots import Robot
 from frfid.simulate.environment import holonomic_multiplier, impedance_force_solved
 
@@ -49,6 +49,7 @@ __all__ = [
     "KIN_PARALLEL3",
     "KIN_SERIAL3R",
     "PlantArrays",
+    "companion_form",
     "contact_height",
     "inverse_scalar",
     "joint_state_space",
@@ -83,6 +84,13 @@ RS_YDOT = 3  # its vertical velocity, m/s
 RS_DRIFT = 4  # accumulated energy-balance drift, J
 RS_THROUGHPUT = 5  # accumulated energy throughput, J
 RS_SIZE = 6
+
+# rows of a robot's scratch ``work`` beyond the 7 every evaluation uses (optional: the
+# engine's; see :func:`rk3_step`)
+W_FLAGS = 7  # (companion form, last step of the period, state part cached) as 1.0 / 0.0
+W_CACHE = 8  # the cached state part's dJ_c qdot (m/s^2) and s (m/s^2 per N)
+W_COMPANION, W_LAST, W_CACHED = 0, 1, 2
+W_SIZE = 9
 
 
 class PlantArrays(NamedTuple):
@@ -270,7 +278,7 @@ _serial_height = maybe_jit(_serial3r.height_scalar, inline=True)
 _parallel_fk = maybe_jit(_parallel3.forward_scalar, inline=True)
 _parallel_ik = maybe_jit(_parallel3.inverse_scalar, inline=True)
 _parallel_height = maybe_jit(_parallel3.height_scalar, inline=True)
-_joint_torque = maybe_jit(joint_torque, inline=True)
+_friction_torque = maybe_jit(friction_torque, inline=True)
 
 
 @maybe_jit
@@ -360,10 +368,20 @@ def contact_height_cached(model, p, q, qd, jc, trig):
 # robot_rates and rk3_step run their bodies with these as constants, which the compiler
 # unrolls (the simulator ~10 % faster than with loops over runtime sizes; the same operations,
 # so the same numbers); any other order runs the same body with runtime sizes.
+#
+# An evaluation is split in two: the part that depends on the state alone (q, qdot, J_c,
+# the friction, C A^2 x: _rates_state) and the part that depends on the torques
+# (_rates_torque). A step whose end derivative is not needed (the last step before the
+# torques change, see W_FLAGS) evaluates only the first part and the end force, and the
+# next step's first derivative reuses it: the same operations in the same order, so the
+# same numbers, at one state evaluation less per robot and control period.
+
+
 @maybe_jit(inline=True)
-def _rates(x, u, A, B, C, CA, CA2, CAB, M, coul, vf, model, p, env_mode, active, env, dx, work,
-           n, nx):
-    """:func:`robot_rates` for x of shape (n, nx)."""
+def _rates_state(x, C, CA, CA2, CAB, M, coul, vf, model, p, dx, work, n, nx):
+    """The state part of :func:`robot_rates`: q, qdot into ``work[0:2]``, J_c and M J_c
+    into ``work[2:4]``, the friction into ``dx[:, 0]`` and C A^2 x into ``dx[:, 1]``
+    (nx >= 2). Returns y (m), ydot (m/s), dJ_c qdot (m/s^2) and s = J_c G M J_c^T."""
     q = work[0]
     qd = work[1]
     jc = work[2]
@@ -377,11 +395,8 @@ def _rates(x, u, A, B, C, CA, CA2, CAB, M, coul, vf, model, p, env_mode, active,
         q[i] = sq
         qd[i] = sv
     y, ydot, djqd = contact_height_cached(model, p, q, qd, jc, work[4:7])
-    # w = M u - friction + F M J_c^T ; qddot_free = a + G (M u - friction)
-    yddot_free = djqd
     s_inv = 0.0
     for i in range(n):
-        mu = _joint_torque(M, u, coul, vf, qd[i], i)
         mji = 0.0
         for k in range(n):
             mji += M[i, k] * jc[k]
@@ -389,9 +404,32 @@ def _rates(x, u, A, B, C, CA, CA2, CAB, M, coul, vf, model, p, env_mode, active,
         a = 0.0
         for j in range(nx):
             a += CA2[i, j] * x[i, j]
-        yddot_free += jc[i] * (a + CAB[i] * mu)
         s_inv += jc[i] * CAB[i] * mji
-        dx[i, 0] = mu
+        dx[i, 0] = _friction_torque(coul, vf, qd[i], i)
+        dx[i, 1] = a
+    return y, ydot, djqd, s_inv
+
+
+@maybe_jit(inline=True)
+def _rates_torque(x, u, A, B, CAB, M, env_mode, active, env, dx, work, y, ydot, djqd, s_inv,
+                  n, nx, derivative, companion):
+    """The torque part of :func:`robot_rates` after :func:`_rates_state` (its results in
+    ``dx``, ``work`` and the arguments y, ydot, djqd, s_inv). Returns the normal force F
+    (N); with ``derivative``, the state derivative into ``dx`` (else ``dx`` is kept).
+    ``companion``: rows 1.. of every A_i are the shift x_r' = x_(r-1) and B_i = e_0
+    (scipy's tf2ss form), computed as such (the same values as the full products)."""
+    jc = work[2]
+    mj = work[3]
+    # w = M u - friction + F M J_c^T ; qddot_free = a + G (M u - friction)
+    yddot_free = djqd
+    for i in range(n):
+        mu = 0.0
+        for k in range(n):
+            mu += M[i, k] * u[k]
+        mu = mu - dx[i, 0]
+        yddot_free += jc[i] * (dx[i, 1] + CAB[i] * mu)
+        if derivative:
+            dx[i, 0] = mu
     F = 0.0
     if env_mode == ENV_IMPEDANCE:
         F = impedance_force_solved(y, ydot, yddot_free, s_inv, env[ENV_SURFACE_Y],
@@ -401,14 +439,51 @@ def _rates(x, u, A, B, C, CA, CA2, CAB, M, coul, vf, model, p, env_mode, active,
                                  env[ENV_ALPHA], env[ENV_BETA])
         if F < 0.0:
             F = 0.0
+    if not derivative:
+        return F
     for i in range(n):
         w = dx[i, 0] + F * mj[i]  # dx[i, 0] holds M u - friction until overwritten here
-        for r in range(nx):
-            acc = B[i, r] * w
+        if companion:
+            acc = B[i, 0] * w
             for j in range(nx):
-                acc += A[i, r, j] * x[i, j]
-            dx[i, r] = acc
+                acc += A[i, 0, j] * x[i, j]
+            dx[i, 0] = acc
+            for r in range(1, nx):
+                dx[i, r] = x[i, r - 1]
+        else:
+            for r in range(nx):
+                acc = B[i, r] * w
+                for j in range(nx):
+                    acc += A[i, r, j] * x[i, j]
+                dx[i, r] = acc
+    return F
+
+
+@maybe_jit(inline=True)
+def _rates(x, u, A, B, C, CA, CA2, CAB, M, coul, vf, model, p, env_mode, active, env, dx, work,
+           n, nx):
+    """:func:`robot_rates` for x of shape (n, nx)."""
+    y, ydot, djqd, s_inv = _rates_state(x, C, CA, CA2, CAB, M, coul, vf, model, p, dx, work,
+                                        n, nx)
+    companion = work.shape[0] > W_FLAGS and work[W_FLAGS, W_COMPANION] != 0.0
+    F = _rates_torque(x, u, A, B, CAB, M, env_mode, active, env, dx, work, y, ydot, djqd,
+                      s_inv, n, nx, True, companion)
     return F, y, ydot
+
+
+@maybe_jit
+def companion_form(A, B):
+    """Whether every joint's (A_i, B_i) is in scipy's tf2ss form: rows 1.. of A_i the
+    shift (exactly 1 below the diagonal, 0 elsewhere) and B_i = (b, 0, ..., 0)."""
+    n, nx, _ = A.shape
+    for i in range(n):
+        for r in range(1, nx):
+            if B[i, r] != 0.0:
+                return False
+            for j in range(nx):
+                if A[i, r, j] != (1.0 if j == r - 1 else 0.0):
+                    return False
+    return True
 
 
 @maybe_jit(refcounts=False)
@@ -437,9 +512,11 @@ def robot_rates(
         boundary layer m.
     dx : ndarray, shape (3, nx)
         Receives the derivative.
-    work : ndarray, shape (7, 3)
+    work : ndarray, shape (7, 3) or (W_SIZE, 3)
         Scratch: q, qdot, J_c, M J_c; rows 4-6 the sin/cos reference cache (angle, sin,
-        cos) of the contact-height kinematics.
+        cos) of the contact-height kinematics; optionally row ``W_FLAGS`` (see
+        :func:`rk3_step`), whose ``W_COMPANION`` entry says (A, B) is in
+        :func:`companion_form`.
 
     Returns
     -------
@@ -515,12 +592,23 @@ def _rk3(x, u, h, A, B, C, CA, CA2, CAB, M, coul, vf, model, p, env_mode, active
         touching = 1
     elif active != 0 and c > env[ENV_LAYER]:
         touching = 0
+    flags = work.shape[0] >= W_SIZE
+    companion = flags and work[W_FLAGS, W_COMPANION] != 0.0
     if rs[RS_VALID] == 0.0 or touching != active:
-        F, y, ydot = robot_rates(
-            x, u, A, B, C, CA, CA2, CAB, M, coul, vf, model, p, env_mode, touching, env, k1, work
-        )
+        if flags and work[W_FLAGS, W_CACHED] != 0.0:
+            # the state part of the last step's end, kept in k1 and work (same state)
+            F = _rates_torque(x, u, A, B, CAB, M, env_mode, touching, env, k1, work, rs[RS_Y],
+                              rs[RS_YDOT], work[W_CACHE, 0], work[W_CACHE, 1], n, nx, True,
+                              companion)
+        else:
+            F, y, ydot = robot_rates(
+                x, u, A, B, C, CA, CA2, CAB, M, coul, vf, model, p, env_mode, touching, env, k1,
+                work
+            )
     else:
         F = rs[RS_FORCE]
+    if flags:
+        work[W_FLAGS, W_CACHED] = 0.0  # the stages below overwrite work
     for i in range(n):
         for j in range(nx):
             xt[i, j] = x[i, j] + 0.5 * h * k1[i, j]
@@ -541,10 +629,23 @@ def _rk3(x, u, h, A, B, C, CA, CA2, CAB, M, coul, vf, model, p, env_mode, active
         v1 = _energy(x, CA, CAB, n, nx)
         rs[RS_DRIFT] += (v1 - v0) - h * (2.0 / 9.0 * p1 + 1.0 / 3.0 * p2 + 4.0 / 9.0 * p3)
         rs[RS_THROUGHPUT] += h * (2.0 / 9.0 * abs(p1) + 1.0 / 3.0 * abs(p2) + 4.0 / 9.0 * abs(p3))
-    F_end, y_end, ydot_end = robot_rates(
-        x, u, A, B, C, CA, CA2, CAB, M, coul, vf, model, p, env_mode, touching, env, k1, work
-    )
-    rs[RS_VALID] = 1.0
+    if flags and work[W_FLAGS, W_LAST] != 0.0:
+        # the torques change after this step: its end derivative is not needed, only the
+        # end force, height and rate; the state part stays for the next step
+        y_end, ydot_end, djqd, s_inv = _rates_state(x, C, CA, CA2, CAB, M, coul, vf, model, p,
+                                                    k1, work, n, nx)
+        F_end = _rates_torque(x, u, A, B, CAB, M, env_mode, touching, env, k1, work, y_end,
+                              ydot_end, djqd, s_inv, n, nx, False, companion)
+        work[W_CACHE, 0] = djqd
+        work[W_CACHE, 1] = s_inv
+        work[W_FLAGS, W_CACHED] = 1.0
+        rs[RS_VALID] = 0.0
+    else:
+        F_end, y_end, ydot_end = robot_rates(
+            x, u, A, B, C, CA, CA2, CAB, M, coul, vf, model, p, env_mode, touching, env, k1,
+            work
+        )
+        rs[RS_VALID] = 1.0
     rs[RS_FORCE] = F_end
     rs[RS_Y] = y_end
     rs[RS_YDOT] = ydot_end
@@ -594,9 +695,15 @@ def rk3_step(
         As :func:`robot_rates` (``active``: the touching state before the step).
     k1, k2, k3, xt : ndarray, shape (3, nx)
         Stage scratch; ``k1`` carries the derivative at the state between calls.
-    work : ndarray, shape (7, 3)
+    work : ndarray, shape (7, 3) or (W_SIZE, 3)
         Scratch of :func:`robot_rates` (rows 4-6 its sin/cos cache; start with
-        ``work[4] = 1e9``).
+        ``work[4] = 1e9``). With W_SIZE rows (the engine's), row ``W_FLAGS`` holds
+        flags (1.0 / 0.0): ``W_COMPANION`` (set by the caller) (A, B) is in
+        :func:`companion_form`; ``W_LAST`` (set by the caller) the torques change after
+        this step, so its end derivative is not computed (``rs[0]`` is left 0) and the
+        state part of the end evaluation is kept (``W_CACHED``, set here; row
+        ``W_CACHE`` and ``k1``) for the next step's first derivative. Start with row
+        ``W_FLAGS`` zero but for ``W_COMPANION``.
     rs : ndarray, shape (4,) or (6,)
         In/out, layout ``RS_*``: k1 valid (1/0), force in k1 (N), height y (m) and
         ydot (m/s) at x; optionally the energy drift and throughput (J, accumulated).
