@@ -108,9 +108,9 @@ def file_figures(path: str | Path, window_s: float | None = None) -> dict[str, A
                                                            frf.H[k, k], std, units)
     if "tune" in groups:
         from frfid.tune.plots import stored_tune_figure
-        from frfid.tune.store import read_joint_plants, read_tunes
+        from frfid.tune.store import read_joint_plants, read_tune_records
 
-        tuned = set(read_tunes(path))
+        tuned = set(read_tune_records(path))
         for plant in read_joint_plants(path):
             if plant.name in tuned:
                 figs[f"{stem}_tune_{plant.name}"] = stored_tune_figure(plant, path)

@@ -258,7 +258,7 @@ def stage_summaries(master_path: str | Path, slave_path: str | Path) -> dict[str
     >>> stage_summaries("data/master.h5", "data/slave.h5")["tune"]["joint1"]  # doctest: +SKIP
     """
     from frfid.fit.store import read_fit_records
-    from frfid.tune.store import read_tunes
+    from frfid.tune.store import read_tune_records
 
     out: dict[str, Any] = {"fit": {}, "tune": {}}
     for robot, path in (("master", Path(master_path)), ("slave", Path(slave_path))):
@@ -271,15 +271,15 @@ def stage_summaries(master_path: str | Path, slave_path: str | Path) -> dict[str
             for key, r in sorted(fits.items()) if key.startswith("joint")
         ]
         if robot == "slave" and has_group(path, "tune"):
-            for key, g in sorted(read_tunes(path).items()):
+            for key, r in sorted(read_tune_records(path).items()):
                 if not key.startswith("joint"):
                     continue
                 out["tune"][key] = {
-                    "crossover_hz": plain(g.get("crossover_hz") or g.get("bandwidth")),
-                    "phase_margin_deg": plain(g.get("phase_margin")),
-                    "gain_margins": g.get("gain_margins"),
-                    "peak_sensitivity_db": plain(g.get("peak_sensitivity_db")),
-                    "params": g.get("params"),
-                    "designed_on": g.get("designed_on"),
+                    "crossover_hz": plain(r.crossover_hz or r.bandwidth_hz),
+                    "phase_margin_deg": plain(r.phase_margin_deg),
+                    "gain_margins": r.gain_margins,
+                    "peak_sensitivity_db": plain(r.peak_sensitivity_db),
+                    "params": r.params,
+                    "designed_on": r.designed_on or None,
                 }
     return out

@@ -35,6 +35,7 @@ __all__ = [
     "POSITIVE_ATTRS",
     "ROBOT",
     "TUNE",
+    "TUNE_ATTRS",
     "UNITS",
     "joint_group",
     "joint_groups",
@@ -76,6 +77,22 @@ UNITS: dict[str, dict[str, str]] = {
     TUNE: {"bandwidth": "Hz", "crossover_hz": "Hz", "phase_margin": "deg",
            "phase_margin_target": "deg", "peak_sensitivity_db": "dB", "modulus_margin": "1",
            "closed_loop_bandwidth_hz": "Hz", "dt": "s"},
+}
+
+#: ``/tune/joint<k>`` attributes: :class:`frfid.tune.store.TuneRecord` field -> on-disk
+#: name (the fields carry the unit suffix; format version 2 names).
+TUNE_ATTRS: dict[str, str] = {
+    "dt_s": "dt", "crossover_hz": "crossover_hz", "phase_margin_deg": "phase_margin",
+    "peak_sensitivity_db": "peak_sensitivity_db", "modulus_margin": "modulus_margin",
+    "closed_loop_bandwidth_hz": "closed_loop_bandwidth_hz", "bandwidth_hz": "bandwidth",
+    "phase_margin_target_deg": "phase_margin_target",
+    "phase_margin_sampled_deg": "phase_margin_sampled", "sos_prewarp_hz": "sos_prewarp_hz",
+    "origin": "origin", "designed_on": "designed_on", "created": "created",
+    "frfid_version": "frfid_version", "stable_model": "stable_model",
+    "stable_frf": "stable_frf", "feasible": "feasible",
+    "confirmed_unstable": "confirmed_unstable", "gain_margins": "gain_margins",
+    "margins": "margins", "settings": "settings", "warnings": "warnings", "params": "params",
+    "step": "step",
 }
 
 _JOINT = "joint"

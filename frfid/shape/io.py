@@ -26,7 +26,6 @@ from frfid.fileformat import (
     open_for_reading,
     read_frf,
     update_file,
-    write_json_attr,
 )
 from frfid.shape.core import ShapePlant, ShapeView
 from frfid.tune.chain import Chain
@@ -34,7 +33,7 @@ from frfid.tune.design import DesignSpec
 from frfid.tune.discretize import discretize
 from frfid.tune.evaluate import JointPlant, tune_joint
 from frfid.tune.margins import count_unstable_poles
-from frfid.tune.store import write_controller, write_loop_margins
+from frfid.tune.store import TuneRecord, loop_margin_fields, write_record
 
 __all__ = ["initial_chain", "joint_plant", "load_shape_plants", "write_shaped"]
 
@@ -81,16 +80,15 @@ def joint_plant(p: ShapePlant) -> JointPlant:
 
 
 def _stored_chain(path: Path, name: str) -> tuple[Chain | None, str]:
-    from frfid.tune.store import read_tunes
+    from frfid.tune.store import TUNE_GROUP, read_tune_records
 
     with open_for_reading(path) as f:
-        if "tune" not in f or name not in f["tune"]:
+        if TUNE_GROUP not in f or name not in f[TUNE_GROUP]:
             return None, ""
-    entry = read_tunes(path).get(name, {})
-    chain = entry.get("chain")
-    if chain is None:
+    rec = read_tune_records(path)[name]
+    if rec.chain is None:
         return None, ""
-    return chain, f"/tune/{name} ({entry.get('origin', 'designed')})"
+    return rec.chain, f"/tune/{name} ({rec.origin})"
 
 
 def initial_chain(
@@ -130,6 +128,10 @@ def _margins_attr(view: ShapeView) -> dict[str, Any]:
         "model": view.margins_model.as_dict() if view.margins_model else None,
         "frf": view.margins_frf.as_dict() if view.margins_frf else None,
     }
+
+
+def _stability_text(stable: bool | None) -> str:
+    return "undecided" if stable is None else str(bool(stable)).lower()
 
 
 def write_shaped(
@@ -185,24 +187,18 @@ def write_shaped(
         g = f.require_group("tune")
         if name in g:
             del g[name]
-        j = g.create_group(name)
-        write_controller(j, {"num": num, "den": den, "num_d": cd.num[0][0],
-                             "den_d": cd.den[0][0]}, cd.dt)
-        j.attrs["chain"] = chain.to_json()
-        j.attrs["origin"] = "shaped"
-        j.attrs["designed_on"] = "shaped by hand (frfid shape)"
-        write_loop_margins(j, basis, fc)
-        write_json_attr(j, "margins", _margins_attr(view))
-        write_json_attr(j, "settings", {"rate_hz": float(rate_hz), "origin": "shaped"})
-        j.attrs["stable_model"] = "undecided" if view.stable_model is None else str(
-            bool(view.stable_model)).lower()
-        j.attrs["stable_frf"] = "undecided" if view.stable_frf is None else str(
-            bool(view.stable_frf)).lower()
-        j.attrs["confirmed_unstable"] = bool(unstable)
-        write_json_attr(j, "warnings", ["saved unstable on explicit confirmation"]
-                        if unstable else [])
-        j.attrs["created"] = created
-        j.attrs["frfid_version"] = __version__
+        write_record(g.create_group(name), TuneRecord(
+            name=name, num=np.asarray(num, dtype=float), den=np.asarray(den, dtype=float),
+            num_d=np.asarray(cd.num[0][0], dtype=float),
+            den_d=np.asarray(cd.den[0][0], dtype=float), dt_s=float(cd.dt), chain=chain,
+            origin="shaped", designed_on="shaped by hand (frfid shape)",
+            **loop_margin_fields(basis, fc), margins=_margins_attr(view),
+            settings={"rate_hz": float(rate_hz), "origin": "shaped"},
+            warnings=("saved unstable on explicit confirmation",) if unstable else (),
+            created=created, frfid_version=__version__,
+            stable_model=_stability_text(view.stable_model),
+            stable_frf=_stability_text(view.stable_frf), confirmed_unstable=bool(unstable),
+        ))
         g.attrs["created"] = created
         g.attrs["frfid_version"] = __version__
 

@@ -24,7 +24,7 @@ import h5py
 import numpy as np
 
 from frfid.errors import FrfidError
-from frfid.fileformat import open_for_reading, read_json_attr
+from frfid.fileformat import open_for_reading
 from frfid.robots import BUILTIN_ROBOTS, Robot, load_robot, parse_robot
 from frfid.schema import joint_groups, joint_number
 from frfid.util import attr_text
@@ -148,31 +148,20 @@ def has_group(path: str | Path, group: str) -> bool:
         return group in f
 
 
-def _tuned_bandwidth(path: Path) -> float | None:
-    with open_for_reading(path) as f:
-        g = f.get("tune/joint1")
-        if g is None or "bandwidth" not in g.attrs:
-            return None
-        value = g.attrs["bandwidth"]
-        try:
-            return float(value)
-        except (TypeError, ValueError):
-            return read_json_attr(g, "bandwidth")
-
-
 def _discrete_settings(path: Path) -> tuple[float | None, float | None]:
-    """Sample rate (Hz, from attr ``dt``) and Tustin prewarp frequency (Hz) of the stored
+    """Sample rate (Hz, from ``dt``) and Tustin prewarp frequency (Hz) of the stored
     discrete controllers ``/tune/joint<k>/num_d, den_d``; rate None when there are none."""
-    with open_for_reading(path) as f:
-        tune = f.get("tune")
-        joints = [g for k, g in (tune.items() if tune is not None else ()) if
-                  k.startswith("joint")]
-        if not joints or not all("num_d" in g and "den_d" in g for g in joints):
-            return None, None
-        g = tune["joint1"] if "joint1" in tune else joints[0]
-        dt, pw = g.attrs.get("dt"), g.attrs.get("sos_prewarp_hz")
-        rate = 1.0 / float(dt) if dt is not None and float(dt) > 0 else None
-        return rate, (float(pw) if pw is not None and np.isfinite(float(pw)) else None)
+    from frfid.tune.store import TUNE_GROUP, read_tune_records
+
+    if not has_group(path, TUNE_GROUP):
+        return None, None
+    records = {k: r for k, r in read_tune_records(path).items() if k.startswith("joint")}
+    if not records or any(r.num_d is None for r in records.values()):
+        return None, None
+    r = records.get("joint1") or next(iter(records.values()))
+    rate = 1.0 / r.dt_s if r.dt_s is not None and r.dt_s > 0 else None
+    pw = r.sos_prewarp_hz
+    return rate, (float(pw) if pw is not None and np.isfinite(pw) else None)
 
 
 def check_input_roles(master_path: str | Path, slave_path: str | Path) -> None:
@@ -264,7 +253,9 @@ def read_stored_inputs(master_path: str | Path, slave_path: str | Path) -> SimIn
             raise FrfidError(
                 f"{where}: expected {robot.n_joints} joints for the {name}, got {len(models)}"
             )
-    bw = _tuned_bandwidth(slave_path)
+    from frfid.tune.store import tuned_bandwidth_hz
+
+    bw = tuned_bandwidth_hz(slave_path)
     rate_hz, prewarp_hz = _discrete_settings(slave_path)
     return SimInputs(
         master=master,

@@ -210,8 +210,8 @@ def prepare_context(spec: Any, message: Callable[[str], None] | None = None) -> 
     """
     from frfid.fit import fit_file
     from frfid.simulate import load_scenario
-    from frfid.simulate.inputs import _tuned_bandwidth, check_input_roles, read_stored_inputs
-    from frfid.tune.store import read_joint_plants
+    from frfid.simulate.inputs import check_input_roles, read_stored_inputs
+    from frfid.tune.store import read_joint_plants, tuned_bandwidth_hz
     from frfid.workflow.simulate import gather_inputs
 
     scenario = load_scenario(spec.scenario)
@@ -232,14 +232,14 @@ def prepare_context(spec: Any, message: Callable[[str], None] | None = None) -> 
         means.append(np.array([res.value("K"), res.value("tau")]))
         covs.append(np.asarray(res.covariance, dtype=float)[:2, :2])
         plant.model = control.tf(res.num, res.den)
-    bw = _tuned_bandwidth(Path(spec.slave))
+    bw = tuned_bandwidth_hz(spec.slave)
     return SweepContext(
         seed=spec.seed, master=inputs.master, slave=inputs.slave,
         master_fit=inputs.models.master_fit, nominal=plants, plant_mean=means,
         plant_cov=covs, scenario=scenario, environments=spec.environments, plant=spec.plant,
         rate_hz=spec.rate_hz, sim_seed=spec.sim_seed, duration_s=spec.duration_s,
         window_s=spec.window_s,
-        tuned_bandwidth_hz=float(bw) if isinstance(bw, int | float) else defaults.BANDWIDTH_HZ,
+        tuned_bandwidth_hz=defaults.BANDWIDTH_HZ if bw is None else bw,
         sources={"master_fit": f"{spec.master}:/fit",
                  "slave_fit": f"{spec.slave}:/frf (fitted again for the covariance)"},
     )

@@ -25,7 +25,7 @@ import tempfile
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import scipy.signal
@@ -36,6 +36,9 @@ from frfid.tune.ccode import CController, antiwindup_sign, c_sources, integrator
 from frfid.tune.chain import Chain
 from frfid.tune.sos import METHODS, DiscreteController, discretize_chain
 from frfid.util import attr_text
+
+if TYPE_CHECKING:
+    from frfid.tune.store import TuneRecord
 
 __all__ = [
     "FORMATS",
@@ -117,15 +120,15 @@ def _float(v: Any) -> float:
         return float("nan")
 
 
-def _margins(entry: dict[str, Any]) -> dict[str, float]:
-    gm = entry.get("gain_margins") or {}
+def _margins(rec: TuneRecord) -> dict[str, float]:
+    gm = rec.gain_margins if isinstance(rec.gain_margins, dict) else {}
     return {
-        "crossover_hz": _float(entry.get("crossover_hz")),
-        "phase_margin_deg": _float(entry.get("phase_margin")),
-        "gain_margin_upper_db": _float(gm.get("upper_db") if isinstance(gm, dict) else None),
-        "gain_margin_lower_db": _float(gm.get("lower_db") if isinstance(gm, dict) else None),
-        "peak_sensitivity_db": _float(entry.get("peak_sensitivity_db")),
-        "modulus_margin": _float(entry.get("modulus_margin")),
+        "crossover_hz": _float(rec.crossover_hz),
+        "phase_margin_deg": _float(rec.phase_margin_deg),
+        "gain_margin_upper_db": _float(gm.get("upper_db")),
+        "gain_margin_lower_db": _float(gm.get("lower_db")),
+        "peak_sensitivity_db": _float(rec.peak_sensitivity_db),
+        "modulus_margin": _float(rec.modulus_margin),
     }
 
 
@@ -164,7 +167,7 @@ def prepare_export(
         controller's highest pole/zero frequency, a bad method or prewarp.
     """
     from frfid.fileformat import open_for_reading
-    from frfid.tune.store import read_tunes
+    from frfid.tune.store import read_tune_records
 
     path = Path(path)
     if method not in METHODS:
@@ -176,7 +179,7 @@ def prepare_export(
     if u_limit_nm is not None and not (math.isfinite(u_limit_nm) and u_limit_nm > 0):
         raise FrfidError(f"u_limit_nm {u_limit_nm}: expected a positive torque in N m",
                          parameter="u_limit_nm")
-    tunes = read_tunes(path)
+    tunes = read_tune_records(path)
     names = joint_groups(tunes)
     if not names:
         raise FrfidError(f"{path}: /tune: no joint<k> groups (run frfid tune {path})")
@@ -198,7 +201,7 @@ def prepare_export(
     for name in names:
         e = tunes[name]
         where = f"{path}: /tune/{name}"
-        chain = e.get("chain")
+        chain = e.chain
         if chain is None:
             raise FrfidError(f"{where}: no controller chain (attr chain) and no params to "
                              "rebuild it from; re-run frfid tune")
@@ -215,20 +218,19 @@ def prepare_export(
     return out
 
 
-def _tuned_rate(e: dict[str, Any], where: str) -> float:
-    settings = e.get("settings") or {}
+def _tuned_rate(e: TuneRecord, where: str) -> float:
+    settings = e.settings
     rate = settings.get("rate_hz") if isinstance(settings, dict) else None
-    if rate is None and _float(e.get("dt")) > 0:
-        rate = 1.0 / _float(e.get("dt"))
+    if rate is None and _float(e.dt_s) > 0:
+        rate = 1.0 / _float(e.dt_s)
     rate = _float(rate)
     if not (math.isfinite(rate) and rate > 0):
         raise FrfidError(f"{where}: no sample rate stored (settings.rate_hz, dt); give `rate_hz`")
     return rate
 
 
-def _crossover(e: dict[str, Any], where: str) -> float:
-    for key in ("crossover_hz", "bandwidth"):
-        v = _float(e.get(key))
+def _crossover(e: TuneRecord, where: str) -> float:
+    for v in (_float(e.crossover_hz), _float(e.bandwidth_hz)):
         if math.isfinite(v) and v > 0:
             return v
     raise FrfidError(f"{where}: no crossover_hz or bandwidth to prewarp at; give `prewarp_hz`")

@@ -250,17 +250,16 @@ def stored_tune_figure(plant: Any, path: str | Path) -> Figure:
     path : str or Path
     """
     from frfid.tune.step import step_curves
-    from frfid.tune.store import read_tunes
+    from frfid.tune.store import read_tune_records
 
-    entry = read_tunes(path)[plant.name]
-    fc = float(entry.get("bandwidth") or entry.get("crossover_hz") or 1.0)
-    margins = entry.get("margins") or {}
-    step = (step_curves(plant.model, entry["controller"], entry["controller_d"])
+    rec = read_tune_records(path)[plant.name]
+    fc = float(rec.bandwidth_hz or rec.crossover_hz or 1.0)
+    step = (step_curves(plant.model, rec.controller, rec.controller_d)
             if plant.model is not None else None)
     title = (f"{plant.name}: open loop L = H C, stored /tune (designed on the "
-             f"{entry.get('designed_on', '?')}, target {fc:g} Hz)")
-    return loop_figure(title, _curves(plant, entry["controller"], fc, margins), fc, step,
-                       entry.get("step"))
+             f"{rec.designed_on or '?'}, target {fc:g} Hz)")
+    return loop_figure(title, _curves(plant, rec.controller, fc, rec.margins), fc, step,
+                       rec.step)
 
 
 def plot_tune(result: TuneResult, path: str | Path) -> Path:

@@ -34,6 +34,7 @@ meanings, so callers never see the old convention.
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
@@ -42,7 +43,7 @@ import control
 import h5py
 import numpy as np
 
-from frfid import defaults
+from frfid import defaults, schema
 from frfid.errors import FrfidError
 from frfid.fileformat import (
     mark_format_version,
@@ -60,14 +61,17 @@ from frfid.util import attr_text
 
 __all__ = [
     "DEFAULT_MIN_COHERENCE",
-    "sos_lines",
     "TUNE_GROUP",
+    "TuneRecord",
     "describe_tunes",
     "existing_tunes",
+    "loop_margin_fields",
     "read_joint_plants",
+    "read_tune_records",
     "read_tunes",
-    "write_controller",
-    "write_loop_margins",
+    "sos_lines",
+    "tuned_bandwidth_hz",
+    "write_record",
     "write_tunes",
 ]
 
@@ -193,73 +197,307 @@ def _none_to_nan(v: float | None) -> float:
     return float("nan") if v is None else float(v)
 
 
+@dataclass(frozen=True)
+class TuneRecord:
+    """One ``/tune/joint<k>`` group: what the writers store (:func:`write_tunes` through
+    :meth:`from_result`, :func:`frfid.shape.io.write_shaped`) and
+    :func:`read_tune_records` returns. Field names carry their units; the on-disk names
+    are :data:`frfid.schema.TUNE_ATTRS`'.
+
+    Attributes
+    ----------
+    name : str
+        ``joint<k>``.
+    num, den : ndarray
+        C(s), descending powers of s, s in rad/s (rad -> N m).
+    num_d, den_d : ndarray or None
+        C(z) (Tustin), descending powers of z (None: a group holding C(s) only, which
+        the simulator discretises itself).
+    dt_s : float or None
+        Sample period of C(z), s.
+    chain : Chain or None
+        The controller as elements (None: an old file without ``chain`` and ``params``).
+    origin : str
+        ``"designed"`` (``frfid tune``) or ``"shaped"`` (``frfid shape``).
+    designed_on : str
+    crossover_hz, phase_margin_deg, peak_sensitivity_db : float
+        The loop's crossover (Hz), phase margin (deg), peak |S| = Ms (dB); NaN: none.
+    modulus_margin, closed_loop_bandwidth_hz : float
+        1/Ms (linear); the closed loop's -3 dB bandwidth (Hz).
+    gain_margins : dict
+        ``upper_db``, ``lower_db``, ``phase_crossovers_hz``, ``gain_margins_db``.
+    margins, settings : dict
+        On the model and on the FRF; the run's options.
+    warnings : tuple of str
+    created, frfid_version : str
+    bandwidth_hz, phase_margin_target_deg, phase_margin_sampled_deg, sos_prewarp_hz : float or None
+        Requested crossover (Hz), target and sampled phase margin (deg), prewarp of the
+        sections (Hz): designed groups only (None for shaped ones).
+    sos : ndarray or None
+        C(z) as second-order sections, rows [b0, b1, b2, 1, a1, a2]; designed groups only.
+    params : dict or None
+        k in N m/rad; wz, wp, wi, wlp in rad/s; designed groups only.
+    feasible : bool or None
+        Designed groups only (None reads as feasible).
+    step : dict or None
+        :func:`frfid.tune.step.step_metrics` (null without a model).
+    stable_model, stable_frf : str or None
+        ``"true"``, ``"false"``, ``"undecided"``: shaped groups only.
+    confirmed_unstable : bool or None
+        Shaped groups only.
+    extra : dict
+        Attributes this frfid does not know (kept, written back unchanged).
+    upgraded_from_v1 : bool
+        Read from a format-version-1 group (peak |S| stored as ``modulus_margin``).
+    """
+
+    name: str
+    num: np.ndarray
+    den: np.ndarray
+    num_d: np.ndarray | None
+    den_d: np.ndarray | None
+    dt_s: float | None
+    chain: Chain | None
+    origin: str
+    designed_on: str
+    crossover_hz: float
+    phase_margin_deg: float
+    gain_margins: dict[str, Any]
+    peak_sensitivity_db: float
+    modulus_margin: float
+    closed_loop_bandwidth_hz: float
+    margins: dict[str, Any]
+    settings: dict[str, Any]
+    warnings: tuple[str, ...] = ()
+    created: str = ""
+    frfid_version: str = ""
+    bandwidth_hz: float | None = None
+    phase_margin_target_deg: float | None = None
+    phase_margin_sampled_deg: float | None = None
+    sos_prewarp_hz: float | None = None
+    sos: np.ndarray | None = None
+    params: dict[str, Any] | None = None
+    feasible: bool | None = None
+    step: dict[str, Any] | None = None
+    stable_model: str | None = None
+    stable_frf: str | None = None
+    confirmed_unstable: bool | None = None
+    extra: dict[str, Any] = field(default_factory=dict)
+    upgraded_from_v1: bool = False
+
+    @property
+    def controller(self) -> control.TransferFunction:
+        """C(s) (s in rad/s)."""
+        return control.tf(self.num, self.den)
+
+    @property
+    def controller_d(self) -> control.TransferFunction:
+        """C(z) at ``dt_s``.
+
+        Raises
+        ------
+        FrfidError
+            The group holds C(s) only.
+        """
+        if self.num_d is None or self.den_d is None or self.dt_s is None:
+            raise FrfidError(f"/tune/{self.name}: num_d, den_d, dt: missing (C(s) only)")
+        return control.tf(self.num_d, self.den_d, float(self.dt_s))
+
+    @classmethod
+    def from_result(cls, r: TuneResult, created: str = "", version: str = "") -> TuneRecord:
+        """The record ``frfid tune`` stores for a :class:`~frfid.tune.evaluate.TuneResult`."""
+        chain = r.design.chain
+        num, den = chain.num_den()
+        s = r.summary()
+        return cls(
+            name=r.plant.name, num=np.asarray(num, dtype=float),
+            den=np.asarray(den, dtype=float),
+            num_d=np.asarray(r.controller_d.num[0][0], dtype=float),
+            den_d=np.asarray(r.controller_d.den[0][0], dtype=float),
+            dt_s=float(r.controller_d.dt), chain=chain, origin="designed",
+            designed_on=r.design.designed_on,
+            **loop_margin_fields(r.margins, s["crossover_hz"]),
+            margins={"model": s["margins_model"], "frf": s["margins_frf"]},
+            settings={**r.design.spec.as_dict(), "rate_hz": r.rate_hz,
+                      "designed_on": r.design.designed_on,
+                      "notch": "auto" if r.notch_design is not None else "none"},
+            warnings=tuple(r.warnings), created=created, frfid_version=version,
+            bandwidth_hz=float(r.design.spec.bandwidth_hz),
+            phase_margin_target_deg=float(r.design.spec.phase_margin_deg),
+            phase_margin_sampled_deg=_none_to_nan(r.phase_margin_sampled_deg),
+            sos_prewarp_hz=float(r.controller_sos.prewarp_hz),
+            sos=np.asarray(r.controller_sos.sos, dtype=float),
+            params=r.design.params.as_dict(), feasible=bool(r.design.feasible),
+            step=step_metrics(r),
+        )
+
+    def as_entry(self) -> dict[str, Any]:
+        """The record as :func:`read_tunes` gives it: the file's names as keys (format
+        version 2 names; v1 groups upgraded), plus ``controller``/``controller_d``."""
+        entry: dict[str, Any] = {k: getattr(self, k) for k in _POLYS
+                                 if getattr(self, k) is not None}
+        if self.sos is not None:
+            entry["sos"] = self.sos
+        for fld, attr in schema.TUNE_ATTRS.items():
+            value = getattr(self, fld)
+            if value is not None:
+                entry[attr] = list(value) if fld == "warnings" else value
+        if self.params is not None:
+            entry["params_units"] = _PARAMS_UNITS
+        entry.update(self.extra)
+        entry["chain"] = self.chain
+        entry["controller"] = self.controller
+        if self.dt_s is not None and "num_d" in entry and "den_d" in entry:
+            entry["controller_d"] = self.controller_d
+        if self.upgraded_from_v1:
+            entry["format_version_read"] = 1
+        return entry
+
+
+def loop_margin_fields(m: Any, crossover_hz: float | None) -> dict[str, Any]:
+    """The margin fields of a :class:`TuneRecord` from a
+    :class:`frfid.tune.margins.LoopMargins` (``crossover_hz`` Hz: the crossover the group
+    reports). Shared by ``frfid tune`` and ``frfid shape``."""
+    return {
+        "crossover_hz": _none_to_nan(crossover_hz),
+        "phase_margin_deg": _none_to_nan(m.phase_margin_deg),
+        "gain_margins": {
+            "upper_db": m.gain_margin_upper_db,
+            "lower_db": m.gain_margin_lower_db,
+            "phase_crossovers_hz": m.phase_crossovers_hz,
+            "gain_margins_db": m.gain_margins_db,
+        },
+        "peak_sensitivity_db": float(m.peak_sensitivity_db),
+        "modulus_margin": float(m.modulus_margin),
+        "closed_loop_bandwidth_hz": _none_to_nan(m.closed_loop_bandwidth_hz),
+    }
+
+
+_POLYS = ("num", "den", "num_d", "den_d")
 _POLY_UNITS = {
     "num": "descending powers of s, s in rad/s; rad -> N m",
     "den": "descending powers of s, s in rad/s",
     "num_d": "descending powers of z, dt in attr dt",
     "den_d": "descending powers of z, dt in attr dt",
 }
+_SOS_UNITS = ("second-order sections [b0, b1, b2, 1, a1, a2] (scipy layout), "
+              "Tustin at 1/dt prewarped at attr sos_prewarp_hz")
+_PARAMS_UNITS = "k in N m/rad; wz, wp, wi, wlp in rad/s"
+#: Field kinds of :class:`TuneRecord` (on-disk names: :data:`frfid.schema.TUNE_ATTRS`).
+_FLOATS = ("dt_s", "crossover_hz", "phase_margin_deg", "peak_sensitivity_db",
+           "modulus_margin", "closed_loop_bandwidth_hz", "bandwidth_hz",
+           "phase_margin_target_deg", "phase_margin_sampled_deg", "sos_prewarp_hz")
+_TEXTS = ("origin", "designed_on", "created", "frfid_version", "stable_model", "stable_frf")
+_FLAGS = ("feasible", "confirmed_unstable")
+_JSONS = ("gain_margins", "margins", "settings", "warnings", "params", "step")
+#: Written even when None (JSON null): ``step`` of a designed group.
+_NULL_KEPT = ("step",)
 
 
-def write_controller(g: h5py.Group, polys: dict[str, Any], dt: float) -> None:
-    """A ``/tune/joint<k>`` group's controller: datasets ``num``, ``den`` (C(s)), ``num_d``,
-    ``den_d`` (C(z)) with their ``units``, and attr ``dt`` (s). Shared by ``frfid tune`` and
-    ``frfid shape``."""
+def write_record(g: h5py.Group, rec: TuneRecord) -> None:
+    """Write a :class:`TuneRecord` into the (empty) group ``g`` (``/tune/joint<k>``)."""
+    names = schema.TUNE_ATTRS
+    if rec.sos is not None:
+        g.create_dataset("sos", data=rec.sos)
+        g["sos"].attrs["units"] = _SOS_UNITS
     for key, units in _POLY_UNITS.items():
-        g.create_dataset(key, data=np.asarray(polys[key], dtype=float))
-        g[key].attrs["units"] = units
-    g.attrs["dt"] = float(dt)
+        if getattr(rec, key) is not None:
+            g.create_dataset(key, data=np.asarray(getattr(rec, key), dtype=float))
+            g[key].attrs["units"] = units
+    if rec.params is not None:
+        g.attrs["params_units"] = _PARAMS_UNITS
+    for fld in (*_FLOATS, *_TEXTS):
+        if getattr(rec, fld) is not None:
+            g.attrs[names[fld]] = getattr(rec, fld)
+    for fld in _FLAGS:
+        if getattr(rec, fld) is not None:
+            g.attrs[names[fld]] = bool(getattr(rec, fld))
+    for fld in _JSONS:
+        value = getattr(rec, fld)
+        if value is not None or (fld in _NULL_KEPT and rec.origin == "designed"):
+            write_json_attr(g, names[fld], list(value) if fld == "warnings" else value)
+    if rec.chain is not None:
+        g.attrs["chain"] = rec.chain.to_json()
+    for key, value in rec.extra.items():
+        g.attrs[key] = value
 
 
-def write_loop_margins(g: h5py.Group, m: Any, crossover_hz: float | None) -> None:
-    """A ``/tune/joint<k>`` group's margin attrs from a :class:`frfid.tune.margins.LoopMargins`
-    (``crossover_hz`` Hz: the crossover the group reports). Shared by ``frfid tune`` and
-    ``frfid shape``."""
-    g.attrs["crossover_hz"] = _none_to_nan(crossover_hz)
-    g.attrs["phase_margin"] = _none_to_nan(m.phase_margin_deg)
-    write_json_attr(g, "gain_margins", {
-        "upper_db": m.gain_margin_upper_db,
-        "lower_db": m.gain_margin_lower_db,
-        "phase_crossovers_hz": m.phase_crossovers_hz,
-        "gain_margins_db": m.gain_margins_db,
-    })
-    g.attrs["peak_sensitivity_db"] = float(m.peak_sensitivity_db)
-    g.attrs["modulus_margin"] = float(m.modulus_margin)
-    g.attrs["closed_loop_bandwidth_hz"] = _none_to_nan(m.closed_loop_bandwidth_hz)
+def _float_or_none(g: h5py.Group, key: str, where: str) -> float | None:
+    if key not in g.attrs:
+        return None
+    try:
+        return float(np.asarray(g.attrs[key]).item())
+    except (TypeError, ValueError):
+        raise FrfidError(f"{where}: attr {key}: expected a number, got "
+                         f"{g.attrs[key]!r}") from None
 
 
-def _write_one(g: h5py.Group, r: TuneResult, created: str, version: str) -> None:
-    chain = r.design.chain
-    num, den = chain.num_den()
-    num_d = np.asarray(r.controller_d.num[0][0], dtype=float)
-    den_d = np.asarray(r.controller_d.den[0][0], dtype=float)
-    sos = r.controller_sos
-    g.create_dataset("sos", data=sos.sos)
-    g["sos"].attrs["units"] = ("second-order sections [b0, b1, b2, 1, a1, a2] (scipy layout), "
-                               "Tustin at 1/dt prewarped at attr sos_prewarp_hz")
-    write_controller(g, {"num": num, "den": den, "num_d": num_d, "den_d": den_d},
-                     r.controller_d.dt)
-    m = r.margins
-    s = r.summary()
-    write_json_attr(g, "params", r.design.params.as_dict())
-    g.attrs["params_units"] = "k in N m/rad; wz, wp, wi, wlp in rad/s"
-    g.attrs["bandwidth"] = float(r.design.spec.bandwidth_hz)
-    g.attrs["phase_margin_target"] = float(r.design.spec.phase_margin_deg)
-    write_loop_margins(g, m, s["crossover_hz"])
-    g.attrs["designed_on"] = r.design.designed_on
-    g.attrs["feasible"] = bool(r.design.feasible)
-    g.attrs["phase_margin_sampled"] = _none_to_nan(r.phase_margin_sampled_deg)
-    write_json_attr(g, "settings", {**r.design.spec.as_dict(), "rate_hz": r.rate_hz,
-                                    "designed_on": r.design.designed_on,
-                                    "notch": "auto" if r.notch_design is not None else "none"})
-    write_json_attr(g, "margins", {"model": s["margins_model"], "frf": s["margins_frf"]})
-    write_json_attr(g, "warnings", r.warnings)
-    g.attrs["sos_prewarp_hz"] = float(sos.prewarp_hz)
-    write_json_attr(g, "step", step_metrics(r))
-    g.attrs["chain"] = chain.to_json()
-    g.attrs["origin"] = "designed"
-    g.attrs["created"] = created
-    g.attrs["frfid_version"] = version
+def _read_record(g: h5py.Group, name: str, where: str) -> TuneRecord:
+    names = schema.TUNE_ATTRS
+    discrete = [k for k in _POLYS[2:] if k in g] + [names["dt_s"]] * (names["dt_s"] in g.attrs)
+    missing = [k for k in _POLYS[:2] if k not in g] + [
+        k for k in (*_POLYS[2:], names["dt_s"]) if discrete and k not in discrete]
+    if missing:
+        raise FrfidError(f"{where}: {missing[0]}: missing (expected a group written by "
+                         "frfid tune or frfid shape)")
+    polys = {k: np.atleast_1d(np.asarray(g[k][()], dtype=float)) if k in g else None
+             for k in _POLYS}
+    values: dict[str, Any] = {fld: _float_or_none(g, names[fld], where) for fld in _FLOATS}
+    values.update({fld: attr_text(g.attrs[names[fld]]) if names[fld] in g.attrs else None
+                   for fld in _TEXTS})
+    values.update({fld: bool(g.attrs[names[fld]]) if names[fld] in g.attrs else None
+                   for fld in _FLAGS})
+    values.update({fld: read_json_attr(g, names[fld]) for fld in _JSONS})
+    values["warnings"] = tuple(values["warnings"] or ())
+    for fld in ("gain_margins", "margins", "settings"):
+        values[fld] = values[fld] or {}
+    for fld in ("created", "frfid_version"):
+        values[fld] = values[fld] or ""
+    values["origin"] = values["origin"] or "designed"
+    values["designed_on"] = values["designed_on"] or ""
+    upgraded = "peak_sensitivity_db" not in g.attrs
+    if upgraded:
+        _upgrade_v1(values)
+    for fld in ("crossover_hz", "phase_margin_deg", "peak_sensitivity_db", "modulus_margin",
+                "closed_loop_bandwidth_hz"):
+        values[fld] = float("nan") if values[fld] is None else values[fld]
+    sos = np.atleast_2d(np.asarray(g["sos"][()], dtype=float)) if "sos" in g else None
+    known = {*names.values(), "params_units", "chain"}
+    extra = {k: (attr_text(v) if isinstance(v, bytes) else v)
+             for k, v in g.attrs.items() if k not in known}
+    return TuneRecord(name=name, **polys, chain=_read_chain(g, values["params"], where),
+                      sos=sos, extra=extra, upgraded_from_v1=upgraded, **values)
+
+
+def read_tune_records(path: str | Path) -> dict[str, TuneRecord]:
+    """Read every ``/tune/joint<k>`` group of a file as the records the writers stored.
+
+    Format-version-1 groups are returned with today's meanings (``upgraded_from_v1``).
+
+    Returns
+    -------
+    dict
+        ``{"joint1": TuneRecord, ...}``, in the file's order.
+
+    Raises
+    ------
+    FrfidError
+        No ``/tune`` group, or a group without its controller (one line naming the file
+        and the member).
+
+    Examples
+    --------
+    >>> read_tune_records("missing.h5")
+    Traceback (most recent call last):
+    ...
+    frfid.errors.FrfidError: missing.h5: file not found
+    """
+    path = Path(path)
+    with open_for_reading(path) as f:
+        if TUNE_GROUP not in f:
+            raise FrfidError(f"{path}: /tune: missing (run frfid tune {path} first)")
+        return {name: _read_record(g, name, f"{path}: /tune/{name}")
+                for name, g in f[TUNE_GROUP].items()}
 
 
 def write_tunes(path: str | Path, results: Sequence[TuneResult], force: bool = False) -> list[str]:
@@ -307,14 +545,15 @@ def write_tunes(path: str | Path, results: Sequence[TuneResult], force: bool = F
         for r in results:
             if r.plant.name in g:
                 del g[r.plant.name]
-            _write_one(g.create_group(r.plant.name), r, created, __version__)
+            write_record(g.create_group(r.plant.name),
+                         TuneRecord.from_result(r, created, __version__))
 
     update_file(path, change)
     return replaced
 
 
 def read_tunes(path: str | Path) -> dict[str, dict[str, Any]]:
-    """Read every ``/tune/joint<k>`` of a file.
+    """Read every ``/tune/joint<k>`` of a file as dicts (:meth:`TuneRecord.as_entry`).
 
     Returns
     -------
@@ -335,36 +574,13 @@ def read_tunes(path: str | Path) -> dict[str, dict[str, Any]]:
     ...
     frfid.errors.FrfidError: missing.h5: file not found
     """
-    path = Path(path)
-    out: dict[str, dict[str, Any]] = {}
-    with open_for_reading(path) as f:
-        if TUNE_GROUP not in f:
-            raise FrfidError(f"{path}: /tune: missing (run frfid tune {path} first)")
-        for name, g in f[TUNE_GROUP].items():
-            entry: dict[str, Any] = {k: g[k][()] for k in ("num", "den", "num_d", "den_d")}
-            if "sos" in g:
-                entry["sos"] = np.atleast_2d(np.asarray(g["sos"][()], dtype=float))
-            for key, raw in g.attrs.items():
-                if key in ("params", "gain_margins", "settings", "margins", "warnings", "step"):
-                    entry[key] = read_json_attr(g, key)
-                else:
-                    entry[key] = raw.decode() if isinstance(raw, bytes) else raw
-            entry["chain"] = _read_chain(g, entry, f"{path}: /tune/{name}")
-            entry["origin"] = str(entry.get("origin", "designed"))
-            _upgrade_v1(entry)
-            entry["controller"] = control.tf(entry["num"], entry["den"])
-            entry["controller_d"] = control.tf(entry["num_d"], entry["den_d"], float(entry["dt"]))
-            out[name] = entry
-    return out
+    return {name: rec.as_entry() for name, rec in read_tune_records(path).items()}
 
 
-def _read_chain(g: h5py.Group, entry: dict[str, Any], where: str) -> Chain | None:
+def _read_chain(g: h5py.Group, params: Any, where: str) -> Chain | None:
     """The stored chain; for older files the report's chain rebuilt from ``params``."""
     if "chain" in g.attrs:
-        raw = g.attrs["chain"]
-        return Chain.from_json(attr_text(raw),
-                               f"{where}: attr chain")
-    params = entry.get("params")
+        return Chain.from_json(attr_text(g.attrs["chain"]), f"{where}: attr chain")
     if isinstance(params, dict):
         try:
             return chain_from_params(ControllerParams(
@@ -381,23 +597,30 @@ def _peak_db_to_modulus_margin(peak_db: Any) -> float | None:
     return float(10 ** (-v / 20)) if np.isfinite(v) else float("nan")
 
 
-def _upgrade_v1(entry: dict[str, Any]) -> None:
-    """Give a format-version-1 tune group the version-2 names, in place.
+def _upgrade_v1(values: dict[str, Any]) -> None:
+    """Give a format-version-1 tune group's fields the version-2 meanings, in place.
 
     Version 1 had ``modulus_margin`` = peak of |S| in dB (and ``modulus_margin_db`` in
     each ``margins`` entry); version 2 has ``peak_sensitivity_db`` for that peak and
     ``modulus_margin`` = 1/Ms (linear).
     """
-    if "peak_sensitivity_db" in entry:
-        return
-    if "modulus_margin" in entry:
-        entry["peak_sensitivity_db"] = float(entry["modulus_margin"])
-        entry["modulus_margin"] = _peak_db_to_modulus_margin(entry["peak_sensitivity_db"])
-    for m in (entry.get("margins") or {}).values():
+    if values.get("modulus_margin") is not None:
+        values["peak_sensitivity_db"] = float(values["modulus_margin"])
+        values["modulus_margin"] = _peak_db_to_modulus_margin(values["peak_sensitivity_db"])
+    for m in (values.get("margins") or {}).values():
         if isinstance(m, dict) and "modulus_margin_db" in m:
             m["peak_sensitivity_db"] = m.pop("modulus_margin_db")
             m["modulus_margin"] = _peak_db_to_modulus_margin(m["peak_sensitivity_db"])
-    entry["format_version_read"] = 1
+
+
+def tuned_bandwidth_hz(path: str | Path) -> float | None:
+    """The bandwidth ``/tune/joint1`` was designed for (Hz); None without one (no
+    ``/tune``, no ``joint1``, a shaped controller or a non-finite value)."""
+    with open_for_reading(path) as f:
+        if TUNE_GROUP not in f or "joint1" not in f[TUNE_GROUP]:
+            return None
+    bw = read_tune_records(path)["joint1"].bandwidth_hz
+    return bw if bw is not None and np.isfinite(bw) else None
 
 
 def sos_lines(path: str | Path) -> list[str]:
@@ -409,15 +632,13 @@ def sos_lines(path: str | Path) -> list[str]:
     with open_for_reading(path) as f:
         if TUNE_GROUP not in f:
             return out
-        for name, g in f[TUNE_GROUP].items():
-            if not isinstance(g, h5py.Group) or "sos" not in g:
-                continue
-            sos = np.atleast_2d(np.asarray(g["sos"][()], dtype=float))
-            dt = float(g.attrs.get("dt", float("nan")))
-            pw = float(g.attrs.get("sos_prewarp_hz", float("nan")))
-            out.append(f"/tune/{name}/sos: C(z) as {len(sos)} second-order sections, Tustin at"
-                       f" {1 / dt:g} Hz prewarped at {pw:.6g} Hz; rows b0 b1 b2 a0 a1 a2:")
-            out += ["    " + " ".join(f"{v: .10g}" for v in row) for row in sos]
+    for name, r in read_tune_records(path).items():
+        if r.sos is None or not r.dt_s:
+            continue
+        pw = float("nan") if r.sos_prewarp_hz is None else r.sos_prewarp_hz
+        out.append(f"/tune/{name}/sos: C(z) as {len(r.sos)} second-order sections, Tustin at"
+                   f" {1 / r.dt_s:g} Hz prewarped at {pw:.6g} Hz; rows b0 b1 b2 a0 a1 a2:")
+        out += ["    " + " ".join(f"{v: .10g}" for v in row) for row in r.sos]
     return out
 
 
@@ -452,43 +673,42 @@ def describe_tunes(path: str | Path) -> dict[str, dict[str, Any]]:
         Missing file or no ``/tune``.
     """
     out: dict[str, dict[str, Any]] = {}
-    for name, g in sorted(read_tunes(path).items(), key=lambda kv: kv[0]):
-        params = g.get("params") or {}
-        gm = g.get("gain_margins") or {}
-        dt = _num(g.get("dt"))
-        chain = g.get("chain")
+    for name, r in sorted(read_tune_records(path).items(), key=lambda kv: kv[0]):
+        params = r.params or {}
+        gm = r.gain_margins
+        dt = _num(r.dt_s)
         out[name] = {
-            "designed_on": g.get("designed_on"),
-            "origin": g.get("origin"),
-            "feasible": bool(g.get("feasible", True)),
-            "bandwidth_hz": _num(g.get("bandwidth")),
-            "crossover_hz": _num(g.get("crossover_hz")),
-            "phase_margin_deg": _num(g.get("phase_margin")),
-            "phase_margin_target_deg": _num(g.get("phase_margin_target")),
-            "phase_margin_sampled_deg": _num(g.get("phase_margin_sampled")),
+            "designed_on": r.designed_on or None,
+            "origin": r.origin,
+            "feasible": r.feasible is not False,
+            "bandwidth_hz": _num(r.bandwidth_hz),
+            "crossover_hz": _num(r.crossover_hz),
+            "phase_margin_deg": _num(r.phase_margin_deg),
+            "phase_margin_target_deg": _num(r.phase_margin_target_deg),
+            "phase_margin_sampled_deg": _num(r.phase_margin_sampled_deg),
             "gain_margin_upper_db": _num(gm.get("upper_db")),
             "gain_margin_lower_db": _num(gm.get("lower_db")),
-            "peak_sensitivity_db": _num(g.get("peak_sensitivity_db")),
-            "modulus_margin": _num(g.get("modulus_margin")),
-            "closed_loop_bandwidth_hz": _num(g.get("closed_loop_bandwidth_hz")),
+            "peak_sensitivity_db": _num(r.peak_sensitivity_db),
+            "modulus_margin": _num(r.modulus_margin),
+            "closed_loop_bandwidth_hz": _num(r.closed_loop_bandwidth_hz),
             "controller": {
                 "params": {
                     "k_nm_per_rad": _num(params.get("k")),
                     **{f"f{key[1:]}_hz": (_num(params.get(key)) or 0.0) / (2 * np.pi)
                        for key in ("wz", "wp", "wi", "wlp") if key in params},
                 },
-                "chain": chain.to_dict() if chain is not None else None,
-                "num": np.asarray(g["num"], float).tolist(),
-                "den": np.asarray(g["den"], float).tolist(),
+                "chain": r.chain.to_dict() if r.chain is not None else None,
+                "num": r.num.tolist(),
+                "den": r.den.tolist(),
             },
             "discrete": {
                 "dt_s": dt,
                 "rate_hz": 1.0 / dt if dt else None,
                 "method": "Tustin",
-                "num": np.asarray(g["num_d"], float).tolist(),
-                "den": np.asarray(g["den_d"], float).tolist(),
+                "num": None if r.num_d is None else r.num_d.tolist(),
+                "den": None if r.den_d is None else r.den_d.tolist(),
             },
-            "step": g.get("step"),
-            "warnings": list(g.get("warnings") or []),
+            "step": r.step,
+            "warnings": list(r.warnings),
         }
     return out

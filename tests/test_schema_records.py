@@ -1,0 +1,83 @@
+"""Typed read/write pairs of the HDF5 schema (issue 10 item 3): per group, what a writer
+takes is what the reader returns (write -> read -> an equal record)."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import h5py
+import numpy as np
+import pytest
+from tune_synthetic import make_file
+
+from frfid.errors import FrfidError
+from frfid.tune.design import DesignSpec
+from frfid.tune.evaluate import tune_joint
+from frfid.tune.store import (
+    TuneRecord,
+    read_joint_plants,
+    read_tune_records,
+    write_record,
+    write_tunes,
+)
+
+
+def assert_same_record(a: object, b: object) -> None:
+    """Field for field: arrays equal, floats equal (NaN = NaN), the rest ==."""
+    assert type(a) is type(b)
+    for f in dataclasses.fields(a):  # type: ignore[arg-type]
+        x, y = getattr(a, f.name), getattr(b, f.name)
+        if isinstance(x, np.ndarray) or isinstance(y, np.ndarray):
+            np.testing.assert_array_equal(np.asarray(x), np.asarray(y), err_msg=f.name)
+        elif isinstance(x, float) and math.isnan(x):
+            assert isinstance(y, float) and math.isnan(y), f.name
+        elif hasattr(x, "to_json"):
+            assert x.to_json() == y.to_json(), f.name
+        else:
+            assert x == y, f.name
+
+
+def test_tune_records_round_trip_what_frfid_tune_stores(tmp_path):
+    path = make_file(tmp_path / "s.h5")
+    results = [tune_joint(p, DesignSpec(4.0)) for p in read_joint_plants(path)]
+    write_tunes(path, results)
+    records = read_tune_records(path)
+    assert sorted(records) == ["joint1", "joint2", "joint3"]
+    for r in results:
+        got = records[r.plant.name]
+        want = TuneRecord.from_result(r, got.created, got.frfid_version)
+        assert_same_record(got, want)
+        # the record's units: Hz, deg, s, independent of the file
+        assert got.bandwidth_hz == 4.0 and got.dt_s == r.controller_d.dt
+        assert got.phase_margin_deg == pytest.approx(r.margins.phase_margin_deg)
+
+
+def test_a_shaped_record_with_unknown_attrs_round_trips(tmp_path):
+    rec = TuneRecord(
+        name="joint2", num=np.array([2.0, 1.0]), den=np.array([1.0, 0.0]),
+        num_d=np.array([2.0, -1.9]), den_d=np.array([1.0, -1.0]), dt_s=1e-3, chain=None,
+        origin="shaped", designed_on="shaped by hand (frfid shape)", crossover_hz=3.5,
+        phase_margin_deg=float("nan"), gain_margins={"upper_db": None},
+        peak_sensitivity_db=4.2, modulus_margin=10 ** (-4.2 / 20),
+        closed_loop_bandwidth_hz=6.0, margins={"model": None}, settings={"rate_hz": 1e3},
+        warnings=("w",), created="2026-12-16T00:00:00+00:00", frfid_version="x",
+        stable_model="undecided", stable_frf="true", confirmed_unstable=False,
+        extra={"someone_elses_attr": "kept"},
+    )
+    with h5py.File(tmp_path / "t.h5", "w") as f:
+        f.attrs["format"] = "frfid"
+        f.attrs["format_version"] = 2
+        write_record(f.create_group("tune").create_group("joint2"), rec)
+        assert "bandwidth" not in f["tune/joint2"].attrs  # None fields are not written
+    assert_same_record(read_tune_records(tmp_path / "t.h5")["joint2"], rec)
+
+
+def test_a_tune_group_without_its_sample_period_is_a_one_line_error(tmp_path):
+    path = make_file(tmp_path / "s.h5")
+    write_tunes(path, [tune_joint(p, DesignSpec(4.0)) for p in read_joint_plants(path)])
+    with h5py.File(path, "r+") as f:
+        del f["tune/joint2"].attrs["dt"]
+    with pytest.raises(FrfidError, match=r"s\.h5: /tune/joint2: dt: missing \(expected") as e:
+        read_tune_records(path)
+    assert "\n" not in str(e.value)
