@@ -125,7 +125,11 @@ def _png_text(path: Path) -> dict[str, str]:
 
     try:
         with Image.open(path) as im:
-            return dict(getattr(im, "text", {}) or {})
+            # im.info holds the text chunks before the image data, where matplotlib
+            # writes its metadata; im.text would decode every pixel to look after it
+            # (170 ms against 1 ms per figure). A key stored after the data reads as
+            # absent, which only redraws that set.
+            return {k: v for k, v in im.info.items() if isinstance(k, str) and isinstance(v, str)}
     except (OSError, ValueError, SyntaxError):
         return {}
 

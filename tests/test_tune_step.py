@@ -59,3 +59,31 @@ def test_tuned_joint_stores_step_metrics(slave_h5, tmp_path) -> None:
         assert stored["continuous"]["overshoot_pct"] == pytest.approx(info["Overshoot"], rel=1e-2)
         assert stored["continuous"]["rise_time_s"] == pytest.approx(info["RiseTime"], rel=2e-2)
         assert stored["sampled"]["overshoot_pct"] > 0
+
+
+
+def test_sampled_loop_metrics_equal_python_controls_simulation() -> None:
+    """The lfilter step of a discrete loop gives python-control's own (dlsim) metrics."""
+    from frfid.tune import step
+
+    s = control.tf("s")
+    plant = 1 / (0.01 * s**2 + 0.1 * s)  # strictly proper: the numerator is a delay in z^-1
+    ctrl = 10 * control.tf([0.05, 1.0], [0.001, 1.0])
+    T = control.feedback(control.c2d(plant, 1e-3) * control.c2d(ctrl, 1e-3, "tustin"), 1)
+    t = np.arange(0.0, step._horizon_s(T), T.dt)
+    assert 200 < t.size < 20_000  # a horizon python-control simulates quickly
+    _, y_ref = control.step_response(T, t)
+    np.testing.assert_allclose(step._sampled_step(T, t), y_ref, rtol=0, atol=1e-9)
+    ref, got = control.step_info(T, t), step._info(T)
+    assert got["rise_time_s"] == ref["RiseTime"]
+    assert got["settling_time_s"] == ref["SettlingTime"]
+    assert got["peak_time_s"] == ref["PeakTime"]
+    assert got["overshoot_pct"] == pytest.approx(ref["Overshoot"], rel=1e-9)
+    assert got["steady_state"] == pytest.approx(ref["SteadyStateValue"], rel=1e-12)
+
+
+def test_unstable_sampled_loop_falls_back_to_python_control() -> None:
+    from frfid.tune import step
+
+    T = control.tf([1.0], [1.0, -1.5], 1e-3)  # pole at z = 1.5
+    assert step._sampled_step(T, np.arange(0.0, 0.01, 1e-3)) is None

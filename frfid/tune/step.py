@@ -46,10 +46,34 @@ def _horizon_s(T: control.TransferFunction) -> float:
     return float(min(max(10.0 / slowest, 0.05), 600.0)) if slowest else 10.0
 
 
+def _sampled_step(T: control.TransferFunction, t: np.ndarray) -> np.ndarray | None:
+    """Step response of a stable SISO discrete T on ``t`` (k dt), or None otherwise.
+
+    python-control simulates a discrete system with scipy's ``dlsim``, a Python loop per
+    sample (5 s for a 200 s horizon at 1 kHz); ``scipy.signal.lfilter`` runs the same
+    difference equation in C.
+    """
+    from scipy.signal import lfilter
+
+    if T.ninputs != 1 or T.noutputs != 1:
+        return None
+    if np.any(np.abs(np.asarray(control.poles(T))) >= 1.0):
+        return None
+    num = np.atleast_1d(np.squeeze(np.asarray(T.num[0][0], dtype=float)))
+    den = np.atleast_1d(np.squeeze(np.asarray(T.den[0][0], dtype=float)))
+    # T(z) in powers of z -> powers of z^-1: a lower-degree numerator is a delay
+    num = np.concatenate([np.zeros(max(den.size - num.size, 0)), num])
+    return lfilter(num, den, np.ones(t.size))
+
+
 def _info(T: control.TransferFunction, n: int = 4000) -> dict[str, Any]:
     t_end = _horizon_s(T)
     t = np.arange(0.0, t_end, T.dt) if T.isdtime(strict=True) else np.linspace(0, t_end, n)
-    info = control.step_info(T, t)
+    y = _sampled_step(T, t) if T.isdtime(strict=True) else None
+    if y is None:
+        info = control.step_info(T, t)
+    else:  # the same metrics from the response (yfinal as step_info's own: the DC gain)
+        info = control.step_info(y, t, yfinal=float(np.real(control.dcgain(T))))
     return {
         "overshoot_pct": float(info["Overshoot"]),
         "rise_time_s": float(info["RiseTime"]),
