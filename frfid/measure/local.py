@@ -354,6 +354,19 @@ def local_fit(
 
 def _fit_blocks(d, z, settings: LocalSettings, line_range, label: str):
     """Yield (lines, G, T, Q, sigma2, power_d) for blocks of at most BLOCK_LINES lines."""
+    D, Z, top, lines, p_d = _spectra(d, z, settings, line_range, label)
+    n = settings.resolved_half_width()
+    for k0, k1, keep in _blocks(lines):
+        G, T, Q, sigma2, pd, nsel = _solve_block(D, Z, k0, k1, top, settings)
+        sel = keep - k0
+        pd = p_d[:, keep] if pd is None else pd[:, sel]
+        nsel = np.full((D.shape[0], keep.size), n) if nsel is None else nsel[:, sel]
+        yield keep, G[..., sel], T[..., sel], Q[..., sel], sigma2[..., sel], pd, nsel
+
+
+def _spectra(d, z, settings: LocalSettings, line_range, label: str):
+    """D (n_exp, K), Z (n_exp, C, K) (DFT / sqrt(N) up to the last line below Nyquist,
+    ``top``), the lines to estimate and the window mean of |D|^2 (n_exp, K)."""
     where = f"{label}: " if label else ""
     d = np.asarray(d, dtype=float)
     z = np.asarray(z, dtype=float)
@@ -383,16 +396,16 @@ def _fit_blocks(d, z, settings: LocalSettings, line_range, label: str):
             f" window of {2 * n + 1} lines (half-width {n}); use a longer record, a wider"
             " band or a smaller `half_width`"
         )
+    return D, Z, top, lines, p_d
+
+
+def _blocks(lines: np.ndarray):
+    """Yield (k0, k1, kept lines) for blocks of at most BLOCK_LINES lines from lines[0]."""
     for k0 in range(int(lines[0]), int(lines[-1]) + 1, BLOCK_LINES):
         k1 = min(k0 + BLOCK_LINES - 1, int(lines[-1]))
         keep = lines[(lines >= k0) & (lines <= k1)]
-        if keep.size == 0:
-            continue
-        G, T, Q, sigma2, pd, nsel = _solve_block(D, Z, k0, k1, top, settings)
-        sel = keep - k0
-        pd = p_d[:, keep] if pd is None else pd[:, sel]
-        nsel = np.full((D.shape[0], keep.size), n) if nsel is None else nsel[:, sel]
-        yield keep, G[..., sel], T[..., sel], Q[..., sel], sigma2[..., sel], pd, nsel
+        if keep.size:
+            yield k0, k1, keep
 
 
 def _window_mean(x: np.ndarray, n: int) -> np.ndarray:
@@ -745,6 +758,15 @@ def local_frf(
         lo, hi = band_hz
         line_range = (int(np.ceil(lo * n_samples / fs_hz)), int(np.floor(hi * n_samples / fs_hz)))
     z = np.concatenate([u, y], axis=2).transpose(0, 2, 1)[order]  # (exp, C, N)
+    from frfid.jitcache import numba_enabled
+
+    if settings.method == "lpm" and numba_enabled():
+        lines, S, PS, coh, H, var, t_u, t_y, nsel = _lpm_closed_loop(
+            d[order], z, settings, line_range, label, n_in)
+        extras = {"transient_u": t_u, "transient_y": t_y}
+        if settings.adaptive:
+            extras["half_width_lines"] = nsel.astype(np.int32)
+        return lines * fs_hz / n_samples, S, PS, coh, H, var, extras
     parts = [
         _closed_loop_block(block, n_in, n_out)
         for block in _fit_blocks(d[order], z, settings, line_range, label)
@@ -757,6 +779,40 @@ def local_frf(
     if settings.adaptive:
         extras["half_width_lines"] = nsel.astype(np.int32)  # (n_in, F), experiment j
     return lines * fs_hz / n_samples, S, PS, coh, H, var, extras
+
+
+def _lpm_closed_loop(d, z, settings: LocalSettings, line_range, label: str, n_in: int):
+    """LPM then the closed-loop assembly with the compiled kernels: the fits of every
+    candidate window (:func:`frfid.measure.local_kernel.lpm_kernel`), then Lepski's
+    choice and S, PS, H, coherence, var(H) per line
+    (:func:`frfid.measure.local_kernel.select_kernel`): the numbers of
+    :func:`_select` and :func:`_closed_loop_block` to rounding, without their stacked
+    numpy temporaries. Returns lines and the arrays of :func:`_closed_loop_block`."""
+    from frfid.measure.local_kernel import select_kernel
+
+    D, Z, top, lines, _ = _spectra(d, z, settings, line_range, label)
+    n_exp, C = Z.shape[:2]
+    n_out = C - n_in
+    F = lines.size
+    S = np.zeros((n_in, n_in, F), complex)
+    t_u = np.zeros_like(S)
+    PS = np.zeros((n_out, n_in, F), complex)
+    H, t_y = np.zeros_like(PS), np.zeros_like(PS)
+    coh, var = np.zeros(PS.shape), np.zeros(PS.shape)
+    nsel = np.zeros((n_exp, F), np.int64)
+    ns = np.asarray(settings.half_widths(), np.int64)
+    out0 = 0
+    for k0, k1, keep in _blocks(lines):
+        G, T, Q, S2, PD, AV = _lpm_candidates(D, Z, k0, k1, top, settings)
+        singular = select_kernel()(G, T, Q, S2, PD, AV.view(np.uint8), ns,
+                                   (keep - k0).astype(np.int64), ADAPTIVE_KAPPA**2,
+                                   NOISE_SMOOTH_LINES, n_in, out0, S, PS, coh, H, var,
+                                   t_u, t_y, nsel)
+        if singular:  # the numpy assembly raises the estimator's one-line error
+            _closed_loop_block(
+                (keep, *_select(G, T, Q, S2, PD, AV, ns)), n_in, n_out)
+        out0 += keep.size
+    return lines, S, PS, coh, H, var, t_u, t_y, nsel
 
 
 def _closed_loop_block(block, n_in: int, n_out: int):

@@ -232,3 +232,156 @@ def lpm_kernel() -> Callable:
         _JIT["lpm"] = compiled(_lpm_lines, helpers=("_chol_solve_small", "_slide"),
                                fastmath={"contract"})
     return _JIT["lpm"]
+
+
+def _select_closed_loop(G, T, Q, S2, PD, AV, ns, sel, kappa2, half, n_in, out0,
+                        S, PS, COH, H, VAR, TU, TY, NSEL):  # pragma: no cover
+    """Lepski's choice per experiment and line, then the closed-loop FRF of the lines
+    ``sel`` of one block (as ``local._select`` then ``local._closed_loop_block``).
+
+    Inputs are :func:`_lpm_lines`' outputs (J candidates, E = n_in experiments, C
+    channels, L lines of the block); the outputs S, TU (n_in, n_in, F), PS, COH, H, VAR,
+    TY (n_out, n_in, F) and NSEL (E, F) are written at columns ``out0 .. out0 + sel.size
+    - 1``. Returns 1 where some S was singular on a kept line (else 0).
+    """
+    n_cand, n_exp, n_ch, n_lines = G.shape
+    n_out = n_ch - n_in
+    # the noise variance averaged over the available lines within +-half (this block),
+    # summed in the order of local._neighbour_mean's cumulative sums
+    var = np.zeros((n_cand, n_exp, n_ch, n_lines))
+    csum = np.zeros(n_lines + 1)
+    cnum = np.zeros(n_lines + 1)
+    for j in range(n_cand):
+        for i in range(n_lines):
+            cnum[i + 1] = cnum[i] + (1.0 if AV[j, i] else 0.0)
+        for e in range(n_exp):
+            for c in range(n_ch):
+                for i in range(n_lines):
+                    csum[i + 1] = csum[i] + S2[j, e, c, i] * (1.0 if AV[j, i] else 0.0)
+                for i in range(n_lines):
+                    lo = max(i - half, 0)
+                    hi = min(i + half + 1, n_lines)
+                    mean = (csum[hi] - csum[lo]) / max(cnum[hi] - cnum[lo], 1.0)
+                    s2 = S2[j, e, c, i]
+                    v = Q[j, c, c, e, i].real
+                    var[j, e, c, i] = (v / s2 if s2 > 0 else 0.0) * mean
+    chosen = np.zeros(n_exp, np.int64)
+    sm = np.zeros((n_in, n_in), np.complex128)
+    inv = np.zeros((n_in, n_in), np.complex128)
+    h = np.zeros((n_out, n_in), np.complex128)
+    quad = np.zeros((n_exp, n_out))
+    w = np.zeros(n_ch, np.complex128)
+    singular = 0
+    for o in range(sel.shape[0]):
+        li = sel[o]
+        col = out0 + o
+        for e in range(n_exp):
+            pick = 0
+            if n_cand > 1:
+                for i in range(1, n_cand):
+                    ok = AV[i, li] != 0
+                    for j in range(i):
+                        if not ok:
+                            break
+                        for c in range(n_ch):
+                            gj = G[j, e, c, li]
+                            diff = abs(G[i, e, c, li] - gj) ** 2
+                            if not diff <= kappa2 * var[j, e, c, li] + 1e-24 * abs(gj) ** 2:
+                                ok = False
+                                break
+                    if not ok:
+                        break
+                    pick = i
+            chosen[e] = pick
+            NSEL[e, col] = ns[pick]
+        for a in range(n_in):
+            for e in range(n_exp):
+                sm[a, e] = G[chosen[e], e, a, li]
+        if _invert_small(sm, inv) == 0:
+            singular = 1
+            continue
+        for i in range(n_out):
+            for b in range(n_in):
+                acc = 0j
+                for a in range(n_in):
+                    acc += G[chosen[a], a, n_in + i, li] * inv[a, b]
+                h[i, b] = acc
+        for e in range(n_exp):
+            j = chosen[e]
+            pd = PD[j, e, li]
+            for i in range(n_out):
+                w[:] = 0.0
+                for a in range(n_in):
+                    w[a] = -h[i, a]
+                w[n_in + i] = 1.0
+                acc = 0.0
+                for c in range(n_ch):
+                    if w[c] == 0:
+                        continue
+                    for c2 in range(n_ch):
+                        if w[c2] != 0:
+                            acc += (w[c] * w[c2].conjugate() * Q[j, c, c2, e, li]).real
+                quad[e, i] = max(acc, 0.0)
+                g = G[j, e, n_in + i, li]
+                explained = (g.real * g.real + g.imag * g.imag) * pd
+                tot = explained + S2[j, e, n_in + i, li]
+                cval = explained / tot if tot > 0 else 0.0
+                if not cval >= 0.0:  # NaN
+                    cval = 0.0
+                COH[i, e, col] = min(max(cval, 0.0), 1.0)
+                PS[i, e, col] = g
+                TY[i, e, col] = T[j, e, n_in + i, li]
+            for a in range(n_in):
+                S[a, e, col] = G[j, e, a, li]
+                TU[a, e, col] = T[j, e, a, li]
+        for i in range(n_out):
+            for b in range(n_in):
+                H[i, b, col] = h[i, b]
+                acc = 0.0
+                for k in range(n_exp):
+                    x = inv[k, b]
+                    acc += quad[k, i] * (x.real * x.real + x.imag * x.imag)
+                VAR[i, b, col] = acc
+    return singular
+
+
+def _invert_small(A, out):  # pragma: no cover - both paths
+    """out = A^-1 for one small complex matrix (Gauss-Jordan, partial pivoting, as
+    LAPACK's getrf); returns 0 (out undefined) when a pivot is exactly zero."""
+    n = A.shape[0]
+    M = A.copy()
+    for i in range(n):
+        for j in range(n):
+            out[i, j] = 1.0 if i == j else 0.0
+    for c in range(n):
+        piv = c
+        best = abs(M[c, c].real) + abs(M[c, c].imag)
+        for r in range(c + 1, n):
+            v = abs(M[r, c].real) + abs(M[r, c].imag)
+            if v > best:
+                best, piv = v, r
+        if best == 0.0:
+            return 0
+        if piv != c:
+            for j in range(n):
+                M[c, j], M[piv, j] = M[piv, j], M[c, j]
+                out[c, j], out[piv, j] = out[piv, j], out[c, j]
+        inv_p = 1.0 / M[c, c]
+        for j in range(n):
+            M[c, j] *= inv_p
+            out[c, j] *= inv_p
+        for r in range(n):
+            if r != c:
+                f = M[r, c]
+                if f != 0:
+                    for j in range(n):
+                        M[r, j] -= f * M[c, j]
+                        out[r, j] -= f * out[c, j]
+    return 1
+
+
+def select_kernel() -> Callable:
+    """The compiled :func:`_select_closed_loop` (compiled on first use, cached on disk)."""
+    if "select" not in _JIT:
+        _JIT["select"] = compiled(_select_closed_loop, helpers=("_invert_small",))
+    return _JIT["select"]
