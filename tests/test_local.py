@@ -348,3 +348,36 @@ def test_compiled_lpm_kernel_matches_the_vectorised_path(monkeypatch):
     for name in ("G", "T", "Q", "sigma2", "power_d"):
         x, y = getattr(a, name), getattr(b, name)
         assert np.abs(x - y).max() <= 1e-9 * np.abs(y).max(), name
+
+
+@pytest.mark.parametrize("local", [None, LocalSettings("lpm", half_width=6)])
+def test_compiled_closed_loop_assembly_matches_the_numpy_path(monkeypatch, local):
+    """The compiled LPM path of ``estimate_frf`` (line kernel, then Lepski's choice and
+    the closed-loop assembly in one compiled pass) against the numpy path
+    (FRFID_NO_NUMBA=1: vectorised fits, ``_select``, ``_closed_loop_block``) on a 2 x 2
+    loop with the experiments in reverse order: every output to rounding."""
+    rng = np.random.default_rng(7)
+    n = 8000
+    d = rng.standard_normal((2, n))
+    u = np.stack([np.stack([signal.lfilter([1.0], [1.0, -0.6], d[e]),
+                            0.3 * np.roll(d[e], 1)], axis=-1) for e in range(2)])
+    u += 0.05 * rng.standard_normal(u.shape)
+    y = np.stack([np.stack([signal.lfilter([0.5, 0.2], [1.0, -0.9], u[e, :, 0]) + u[e, :, 1],
+                            signal.lfilter([0.1], [1.0, -0.5], u[e, :, 1])], axis=-1)
+                  for e in range(2)]) + 0.05 * rng.standard_normal(u.shape)
+    out = []
+    for off in ("0", "1"):
+        monkeypatch.setenv("FRFID_NO_NUMBA", off)
+        out.append(estimate_frf(d, u, y, FS, excited=[1, 0], method="lpm", local=local,
+                                band_hz=(5.0, 450.0)))
+    a, b = out
+    assert a.extras.keys() == b.extras.keys()
+    for name in ("H", "H_std", "S", "PS", "coherence"):
+        x, ref = getattr(a, name), getattr(b, name)
+        assert np.abs(x - ref).max() <= 1e-9 * np.abs(ref).max(), name
+    for name, ref in b.extras.items():
+        x = a.extras[name]
+        if name == "half_width_lines":
+            assert np.array_equal(x, ref) and len(set(ref.ravel())) > 1
+        else:
+            assert np.abs(x - ref).max() <= 1e-9 * np.abs(ref).max(), name

@@ -1,15 +1,18 @@
 """Compiled LPM line kernel: the local polynomial fits of a block of lines, several
 half-widths in one pass (used by :mod:`frfid.measure.local`).
 
-For each experiment e and line k the kernel forms the products that make the LPM normal
-equations (``sum |D|^2 r^m``, ``sum D^* r^m``, ``sum D^* Z_c r^s``, ``sum Z_c r^s``,
-``sum Z_c^* Z_d`` over the window): the unweighted ones slide from line to line, the
-ones weighted by powers of r are summed over ``r = +-1, +-2, ...`` outwards; when ``|r|``
-reaches a candidate half-width n its window is complete, and that candidate's small
-system is solved (Cholesky, same scaling and pivot rule as the vectorised numpy path
-``local._lpm_block``: powers ``(r/n)^s``, D divided by the window's RMS). So the fits of
-the nested windows n_1 < n_2 < ... cost one pass over the widest window plus one p x p
-solve each; no temporary array per line. Written by hand with numba
+For each experiment e, line k and candidate half-width n the kernel forms the window
+moments that make the LPM normal equations (``sum |D|^2 r^q``, ``sum D^* r^q``,
+``sum D^* Z_c r^s``, ``sum Z_c r^s``, ``sum Z_c^* Z_d``, r = i - k over the window):
+each candidate's sums slide from line to line (one line in, one out) about an origin
+that moves every 2n + 1 lines, so a line costs O(1) per candidate whatever n, and the
+moments about the line follow by the binomial theorem. The small system (same scaling
+as the vectorised numpy path ``local._lpm_block``: powers ``(r/n)^s``, D divided by the
+window's RMS) is solved with the transient's unknowns first: their block of the normal
+matrix is data-free, so its Cholesky factor is made once per candidate and a line
+needs only the (R+1) x (R+1) Schur complement of the excitation's block. Then Lepski's
+choice among the candidates and the closed-loop assembly per line
+(:func:`_select_closed_loop`). Written by hand with numba
 (:func:`frfid.jitcache.compiled`): numpy spends most of the time of these tiny per-line
 systems in array overhead (``np.linalg.solve`` on stacks costs 10-50 us per 6 x 6 matrix).
 ``FRFID_NO_NUMBA=1`` runs ``local._lpm_block`` per half-width instead (same numbers to
@@ -24,7 +27,7 @@ import numpy as np
 
 from frfid.jitcache import compiled
 
-__all__ = ["lpm_kernel"]
+__all__ = ["lpm_kernel", "select_kernel"]
 
 
 def _lpm_lines(D, Z, k0, k1, top, ns, R, G, T, Q, S2, PD, AV):  # pragma: no cover
@@ -34,11 +37,14 @@ def _lpm_lines(D, Z, k0, k1, top, ns, R, G, T, Q, S2, PD, AV):  # pragma: no cov
     outputs, candidate-first: G, T, S2 (J, E, C, L), Q (J, C, C, E, L), PD (J, E, L),
     AV (J, L) uint8 (1: the window of that half-width is complete at that line).
 
-    The unweighted window sums (``sum |D|^2``, ``sum D^*``, ``sum D^* Z_c``, ``sum Z_c``,
-    ``sum Z_c^* Z_d``) slide from line to line (one line in, one out; summed afresh every
-    ``RESYNC`` lines so that rounding cannot accumulate); the sums weighted by ``r^s``,
-    s >= 1, are summed over the window at each line, outwards, nested over the
-    candidates.
+    Window sums: per candidate, the sums of ``x_i (i - o)^t`` over the window (x = |D|^2,
+    D^*, D^* Z_c, Z_c; t <= 2R) about an origin o, which slide from line to line (one
+    line in, one out) and are summed afresh when the line leaves ``o +- n`` (o moved
+    n lines ahead), so ``|i - o| <= 2 n`` and rounding cannot accumulate; the moments
+    about the line, ``sum x (i - k)^s``, follow by the binomial theorem. Solve: the
+    unknowns ordered transient first, whose block of the normal matrix (the powers of r
+    alone) is data-free: its Cholesky factor is made once per candidate, and each line
+    needs the Schur complement of the (R+1) x (R+1) excitation block only.
     """
     n_exp, n_ch = Z.shape[0], Z.shape[1]
     m = R + 1
@@ -46,181 +52,226 @@ def _lpm_lines(D, Z, k0, k1, top, ns, R, G, T, Q, S2, PD, AV):  # pragma: no cov
     nm = 2 * R + 1
     n_cand = ns.shape[0]
     n_lines = k1 - k0 + 1
-    resync = 256
-    m1 = np.zeros((n_cand, nm))  # sum_r r^q, data-free
+    binom = np.zeros((nm, nm))
+    for s in range(nm):
+        binom[s, 0] = 1.0
+        for t in range(1, s + 1):
+            binom[s, t] = binom[s - 1, t - 1] + (binom[s - 1, t] if t < s else 0.0)
+    inv_pow = np.zeros((n_cand, nm))  # n^-q
+    li11 = np.zeros((n_cand, m, m))  # inverse of the Cholesky factor of the T block
     for j in range(n_cand):
-        for r in range(-ns[j], ns[j] + 1):
+        n = ns[j]
+        m1 = np.zeros(nm)  # sum_r (r/n)^q, data-free
+        for r in range(-n, n + 1):
             pw = 1.0
             for q in range(nm):
-                m1[j, q] += pw
-                pw *= r
-    s_dd = np.zeros(n_cand)
-    s_d = np.zeros(n_cand, np.complex128)
-    s_dz = np.zeros((n_cand, n_ch), np.complex128)
-    s_z = np.zeros((n_cand, n_ch), np.complex128)
+                m1[q] += pw
+                pw *= r / n
+        pw = 1.0
+        for q in range(nm):
+            inv_pow[j, q] = 1.0 / pw
+            pw *= n
+        l11 = np.zeros((m, m))
+        for a in range(m):
+            acc = m1[2 * a]
+            for b in range(a):
+                acc -= l11[a, b] ** 2
+            l11[a, a] = np.sqrt(acc)
+            for c in range(a + 1, m):
+                acc = m1[a + c]
+                for b in range(a):
+                    acc -= l11[c, b] * l11[a, b]
+                l11[c, a] = acc / l11[a, a]
+        for a in range(m):  # li11 = l11^-1, column a
+            li11[j, a, a] = 1.0 / l11[a, a]
+            for c in range(a + 1, m):
+                acc = 0.0
+                for b in range(a, c):
+                    acc -= l11[c, b] * li11[j, b, a]
+                li11[j, c, a] = acc / l11[c, c]
+    w_dd = np.zeros((n_cand, nm))
+    w_d = np.zeros((n_cand, nm), np.complex128)
+    w_dz = np.zeros((n_cand, n_ch, m), np.complex128)
+    w_z = np.zeros((n_cand, n_ch, m), np.complex128)
     s_zz = np.zeros((n_cand, n_ch, n_ch), np.complex128)
+    origin = np.zeros(n_cand, np.int64)
     valid = np.zeros(n_cand, np.uint8)
-    mdd = np.zeros(nm)
-    md = np.zeros(nm, np.complex128)
-    mdz = np.zeros((n_ch, m), np.complex128)
-    mz = np.zeros((n_ch, m), np.complex128)
-    inv_pow = np.zeros(nm)
-    A = np.zeros((p, p), np.complex128)
-    Lc = np.zeros((p, p), np.complex128)
-    inv_d = np.zeros(p)
-    X = np.zeros((p, n_ch + 1), np.complex128)
-    rhs = np.zeros((p, n_ch + 1), np.complex128)
+    u_dd = np.zeros(nm)
+    u_d = np.zeros(nm, np.complex128)
+    dpow = np.zeros(nm)
+    cm = np.zeros((m, m))
+    l21 = np.zeros((m, m), np.complex128)
+    l22 = np.zeros((m, m), np.complex128)
+    inv_d = np.zeros(m)
+    bz = np.zeros(m, np.complex128)
+    bd = np.zeros(m, np.complex128)
+    g = np.zeros(m, np.complex128)
+    Y = np.zeros((n_ch, p), np.complex128)
     for e in range(n_exp):
         valid[:] = 0
         for li in range(n_lines):
             k = k0 + li
-            mdd[:] = 0.0
-            md[:] = 0.0
-            mdz[:, :] = 0.0
-            mz[:, :] = 0.0
-            r_done = 0  # r = 0 adds nothing to the sums weighted by r^s, s >= 1
             for j in range(n_cand):
                 n = ns[j]
                 if k - n < 1 or k + n > top:
                     for jj in range(j, n_cand):
                         valid[jj] = 0
                     break  # this and every wider window are incomplete here
-                if valid[j] == 1 and li % resync != 0:
-                    _slide(D, Z, e, k + n, 1.0, j, s_dd, s_d, s_dz, s_z, s_zz)
-                    _slide(D, Z, e, k - n - 1, -1.0, j, s_dd, s_d, s_dz, s_z, s_zz)
+                hop = (n + 1) // 2  # the origin stays within +-hop of the line
+                if valid[j] == 1 and k <= origin[j] + hop:
+                    _add_line(D, Z, e, k + n, k + n - origin[j], 1.0, j, R, w_dd, w_d,
+                              w_dz, w_z, s_zz)
+                    _add_line(D, Z, e, k - n - 1, k - n - 1 - origin[j], -1.0, j, R, w_dd,
+                              w_d, w_dz, w_z, s_zz)
                 else:
-                    s_dd[j] = 0.0
-                    s_d[j] = 0.0
-                    s_dz[j, :] = 0.0
-                    s_z[j, :] = 0.0
+                    origin[j] = k + hop
+                    w_dd[j, :] = 0.0
+                    w_d[j, :] = 0.0
+                    w_dz[j, :, :] = 0.0
+                    w_z[j, :, :] = 0.0
                     s_zz[j, :, :] = 0.0
                     for i in range(k - n, k + n + 1):
-                        _slide(D, Z, e, i, 1.0, j, s_dd, s_d, s_dz, s_z, s_zz)
+                        _add_line(D, Z, e, i, i - origin[j], 1.0, j, R, w_dd, w_d, w_dz,
+                                  w_z, s_zz)
                     valid[j] = 1
-                for r in range(r_done + 1, n + 1):
-                    # lines k + r and k - r together: even powers weight their sum, odd
-                    # powers their difference
-                    dp = D[e, k + r].conjugate()
-                    dm = D[e, k - r].conjugate()
-                    ap = dp.real * dp.real + dp.imag * dp.imag
-                    am = dm.real * dm.real + dm.imag * dm.imag
-                    pw = float(r)
-                    for q in range(1, nm):
-                        if q % 2 == 0:
-                            mdd[q] += (ap + am) * pw
-                            md[q] += (dp + dm) * pw
-                        else:
-                            mdd[q] += (ap - am) * pw
-                            md[q] += (dp - dm) * pw
-                        pw *= r
-                    for c in range(n_ch):
-                        zp = Z[e, c, k + r]
-                        zm = Z[e, c, k - r]
-                        dzp = dp * zp
-                        dzm = dm * zm
-                        pw = float(r)
-                        for s in range(1, m):
-                            if s % 2 == 0:
-                                mdz[c, s] += (dzp + dzm) * pw
-                                mz[c, s] += (zp + zm) * pw
-                            else:
-                                mdz[c, s] += (dzp - dzm) * pw
-                                mz[c, s] += (zp - zm) * pw
-                            pw *= r
-                r_done = n
-                mdd[0] = s_dd[j]
-                md[0] = s_d[j]
-                for c in range(n_ch):
-                    mdz[c, 0] = s_dz[j, c]
-                    mz[c, 0] = s_z[j, c]
+                # moments about the line: sum x (i - k)^s = sum_t C(s,t) (o-k)^(s-t) W_t
+                delta = float(origin[j] - k)
+                pw = 1.0
+                for q in range(nm):
+                    dpow[q] = pw
+                    pw *= delta
+                for s in range(nm):
+                    acc_r = 0.0
+                    acc_c = 0j
+                    for t in range(s + 1):
+                        f = binom[s, t] * dpow[s - t]
+                        acc_r += f * w_dd[j, t]
+                        acc_c += f * w_d[j, t]
+                    u_dd[s] = acc_r * inv_pow[j, s]
+                    u_d[s] = acc_c * inv_pow[j, s]
                 w = 2 * n + 1
-                rms2 = mdd[0] / w
+                rms2 = u_dd[0] / w
                 if rms2 <= 0.0:
                     rms2 = 1.0
                 rms = np.sqrt(rms2)
-                pw = 1.0
-                for q in range(nm):
-                    inv_pow[q] = 1.0 / pw
-                    pw *= n
-                for s in range(m):
-                    for t in range(m):
-                        sc = inv_pow[s + t]
-                        A[s, t] = mdd[s + t] * sc / rms2
-                        A[s, m + t] = md[s + t] * sc / rms
-                        A[m + s, t] = md[s + t].conjugate() * sc / rms
-                        A[m + s, m + t] = m1[j, s + t] * sc
-                rhs[:, :] = 0.0
+                inv_rms = 1.0 / rms
+                inv_rms2 = 1.0 / rms2
+                for s in range(m):  # binomial re-centring, shared by the channels
+                    for t in range(s + 1):
+                        cm[s, t] = binom[s, t] * dpow[s - t] * inv_pow[j, s]
+                # L21 = Dd L11^-T, Dd[a, b] = sum D^* (r/n)^(a+b) / rms
+                for a in range(m):
+                    for b in range(m):
+                        acc_c = 0j
+                        for c in range(b + 1):
+                            acc_c += u_d[a + c] * li11[j, b, c]
+                        l21[a, b] = acc_c * inv_rms
+                # Cholesky of the Schur complement Ddd - L21 L21^H (pivots below 1e-12
+                # of their diagonal: that unknown 0, as local._chol_solve)
+                for a in range(m):
+                    diag = u_dd[2 * a] * inv_rms2
+                    sr = diag
+                    for b in range(m):
+                        sr -= l21[a, b].real ** 2 + l21[a, b].imag ** 2
+                    for b in range(a):
+                        sr -= l22[a, b].real ** 2 + l22[a, b].imag ** 2
+                    if sr > 1e-12 * abs(diag):
+                        l22[a, a] = np.sqrt(sr)
+                        inv_d[a] = 1.0 / np.sqrt(sr)
+                    else:
+                        l22[a, a] = 0.0
+                        inv_d[a] = 0.0
+                    for c in range(a + 1, m):
+                        acc_c = u_dd[a + c] * inv_rms2 + 0j
+                        for b in range(m):
+                            acc_c -= l21[c, b] * l21[a, b].conjugate()
+                        for b in range(a):
+                            acc_c -= l22[c, b] * l22[a, b].conjugate()
+                        l22[c, a] = acc_c * inv_d[a]
+                # [A^-1]_00 of the G block: |L22^-1 e_0|^2
+                factor = 0.0
+                for a in range(m):
+                    acc_c = (1.0 + 0j) if a == 0 else 0j
+                    for b in range(a):
+                        acc_c -= l22[a, b] * g[b]
+                    g[a] = acc_c * inv_d[a]
+                    factor += g[a].real ** 2 + g[a].imag ** 2
+                factor *= inv_rms2
                 for c in range(n_ch):
                     for s in range(m):
-                        rhs[s, c] = mdz[c, s] * inv_pow[s] / rms
-                        rhs[m + s, c] = mz[c, s] * inv_pow[s]
-                rhs[0, n_ch] = 1.0
-                _chol_solve_small(A, rhs, Lc, inv_d, X)
-                dof = w - p
-                factor = X[0, n_ch].real / rms2
+                        acc_c = 0j
+                        acc_d = 0j
+                        for t in range(s + 1):
+                            acc_c += cm[s, t] * w_z[j, c, t]
+                            acc_d += cm[s, t] * w_dz[j, c, t]
+                        bz[s] = acc_c
+                        bd[s] = acc_d * inv_rms
+                    for a in range(m):  # y_T = L11^-1 b_z
+                        acc_c = 0j
+                        for b in range(a + 1):
+                            acc_c += li11[j, a, b] * bz[b]
+                        Y[c, a] = acc_c
+                    for a in range(m):  # y_G = L22^-1 (b_d - L21 y_T)
+                        acc_c = bd[a]
+                        for b in range(m):
+                            acc_c -= l21[a, b] * Y[c, b]
+                        for b in range(a):
+                            acc_c -= l22[a, b] * Y[c, m + b]
+                        Y[c, m + a] = acc_c * inv_d[a]
+                    for a in range(m - 1, -1, -1):  # G coefficients: L22^H g = y_G
+                        acc_c = Y[c, m + a]
+                        for b in range(a + 1, m):
+                            acc_c -= l22[b, a].conjugate() * g[b]
+                        g[a] = acc_c * inv_d[a]
+                    t0 = 0j  # T(k) = e_0^T L11^-T (y_T - L21^H g)
+                    for a in range(m):
+                        acc_c = Y[c, a]
+                        for b in range(m):
+                            acc_c -= l21[b, a].conjugate() * g[b]
+                        t0 += li11[j, a, 0] * acc_c
+                    G[j, e, c, li] = g[0] * inv_rms
+                    T[j, e, c, li] = t0
+                inv_dof = 1.0 / (w - p)
                 for c in range(n_ch):
-                    G[j, e, c, li] = X[0, c] / rms
-                    T[j, e, c, li] = X[m, c]
                     for c2 in range(c, n_ch):
-                        acc = s_zz[j, c, c2]
+                        acc_c = s_zz[j, c, c2]  # minus b^H A^-1 b = y^H y
                         for s in range(p):
-                            acc -= rhs[s, c].conjugate() * X[s, c2]
-                        sig = acc.conjugate() / dof  # E[V_c V_c2^*]
+                            acc_c -= Y[c, s].conjugate() * Y[c2, s]
+                        sig = acc_c.conjugate() * inv_dof  # E[V_c V_c2^*]
                         Q[j, c, c2, e, li] = sig * factor
                         Q[j, c2, c, e, li] = sig.conjugate() * factor
                         if c2 == c:
                             S2[j, e, c, li] = max(sig.real, 0.0)
-                PD[j, e, li] = mdd[0] / w
+                PD[j, e, li] = u_dd[0] * (1.0 / w)
                 AV[j, li] = 1
 
 
-def _slide(D, Z, e, i, sign, j, s_dd, s_d, s_dz, s_z, s_zz):  # pragma: no cover
-    """Add (sign 1) or remove (-1) line i to candidate j's unweighted window sums."""
+def _add_line(D, Z, e, i, x, sign, j, R, w_dd, w_d, w_dz, w_z, s_zz):  # pragma: no cover
+    """Add (sign 1) or remove (-1) line i, at offset x from the origin, to candidate j's
+    window sums."""
     d = D[e, i]
     dc = d.conjugate()
-    s_dd[j] += sign * (d.real * d.real + d.imag * d.imag)
-    s_d[j] += sign * dc
+    m = R + 1
+    nm = 2 * R + 1
+    a2 = sign * (d.real * d.real + d.imag * d.imag)
+    dcs = sign * dc
+    pw = 1.0
+    for t in range(nm):
+        w_dd[j, t] += a2 * pw
+        w_d[j, t] += dcs * pw
+        pw *= x
     n_ch = Z.shape[1]
     for c in range(n_ch):
-        z = Z[e, c, i]
-        s_dz[j, c] += sign * (dc * z)
-        s_z[j, c] += sign * z
-        zc = z.conjugate()
+        z = sign * Z[e, c, i]
+        dz = dc * z
+        pw = 1.0
+        for t in range(m):
+            w_dz[j, c, t] += dz * pw
+            w_z[j, c, t] += z * pw
+            pw *= x
+        zc = Z[e, c, i].conjugate()
         for c2 in range(c, n_ch):
-            s_zz[j, c, c2] += sign * (zc * Z[e, c2, i])
-
-
-def _chol_solve_small(A, B, L, inv_d, X):  # pragma: no cover - both paths
-    """X = A^-1 B for one small Hermitian PSD A (p, p), B (p, q); pivots below 1e-12 of
-    their diagonal give that unknown 0 (as ``local._chol_solve``)."""
-    p = A.shape[0]
-    q = B.shape[1]
-    for j in range(p):
-        s = A[j, j].real
-        for k in range(j):
-            s -= L[j, k].real ** 2 + L[j, k].imag ** 2
-        if s > 1e-12 * abs(A[j, j].real):
-            L[j, j] = np.sqrt(s)
-            inv_d[j] = 1.0 / np.sqrt(s)
-        else:
-            L[j, j] = 0.0
-            inv_d[j] = 0.0
-        for i in range(j + 1, p):
-            acc = A[i, j]
-            for k in range(j):
-                acc -= L[i, k] * L[j, k].conjugate()
-            L[i, j] = acc * inv_d[j]
-    for c in range(q):
-        for i in range(p):
-            acc = B[i, c]
-            for k in range(i):
-                acc -= L[i, k] * X[k, c]
-            X[i, c] = acc * inv_d[i]
-        for i in range(p - 1, -1, -1):
-            acc = X[i, c]
-            for k in range(i + 1, p):
-                acc -= L[k, i].conjugate() * X[k, c]
-            X[i, c] = acc * inv_d[i]
+            s_zz[j, c, c2] += zc * (sign * Z[e, c2, i])
 
 
 _JIT: dict[str, Callable] = {}
@@ -229,7 +280,7 @@ _JIT: dict[str, Callable] = {}
 def lpm_kernel() -> Callable:
     """The compiled :func:`_lpm_lines` (compiled on first use, cached on disk)."""
     if "lpm" not in _JIT:
-        _JIT["lpm"] = compiled(_lpm_lines, helpers=("_chol_solve_small", "_slide"),
+        _JIT["lpm"] = compiled(_lpm_lines, helpers=("_add_line",),
                                fastmath={"contract"})
     return _JIT["lpm"]
 
