@@ -47,6 +47,7 @@ from typing import Any
 import h5py
 import numpy as np
 
+from frfid import schema
 from frfid.errors import FrfidError, named_in
 from frfid.frf import FRF
 from frfid.h5check import read_array
@@ -711,12 +712,15 @@ def read_frf_units(path: str | Path) -> str | None:
     return str(units) if units else None
 
 
-def read_frf(path: str | Path) -> FRF:
+def read_frf(path: str | Path, extras: bool = False) -> FRF:
     """Read the ``/frf`` group of an frfid (or analyser-exported) HDF5 file.
 
     Parameters
     ----------
     path : str or Path
+    extras : bool
+        Also read the estimators' further datasets (``FRF.extras``: ``transient_u``, ...;
+        any dataset of ``/frf`` not named above).
 
     Returns
     -------
@@ -748,13 +752,17 @@ def read_frf(path: str | Path) -> FRF:
         # Shapes against freq and H: checked when the file was opened (check_frf_group).
         extra = {key: read_array(g, key, kinds="biufc", finite=False)
                  for key in _FRF_OPTIONAL if key in g}
+        more = {key: read_array(g, key, kinds="biufc", finite=False) for key in g
+                if extras and key not in (*_FRF_OPTIONAL, "freq", "H")
+                and isinstance(g[key], h5py.Dataset)}
         kind, _ = read_input_kind(f)
-        fs = f["experiment"].attrs.get("fs") if "experiment" in f else None
+        fs_name = schema.EXPERIMENT_ATTRS["fs_hz"]
+        fs = f["experiment"].attrs.get(fs_name) if "experiment" in f else None
     try:
         fs_hz = float(np.asarray(fs, dtype=float).reshape(()))
     except (TypeError, ValueError):
         fs_hz = None
     if fs_hz is not None and not (np.isfinite(fs_hz) and fs_hz > 0):
         fs_hz = None
-    return FRF(freq, H, **extra, fs_hz=fs_hz, input_kind=kind)
+    return FRF(freq, H, **extra, fs_hz=fs_hz, input_kind=kind, extras=more)
 

@@ -26,6 +26,7 @@ __all__ = [
     "CONTROLLER",
     "ENVIRONMENTS",
     "EXPERIMENT",
+    "EXPERIMENT_ATTRS",
     "FIT",
     "FRF",
     "GROUPS",
@@ -79,6 +80,12 @@ UNITS: dict[str, dict[str, str]] = {
            "closed_loop_bandwidth_hz": "Hz", "dt": "s"},
 }
 
+#: ``/experiment`` attributes: :class:`frfid.measure.store.StoredExperiments` field ->
+#: on-disk name (format version 2 names).
+EXPERIMENT_ATTRS: dict[str, str] = {
+    "fs_hz": "fs", "duration_s": "duration", "raw_dtype": "raw_dtype",
+    "excitation": "excitation",
+}
 #: ``/tune/joint<k>`` attributes: :class:`frfid.tune.store.TuneRecord` field -> on-disk
 #: name (the fields carry the unit suffix; format version 2 names).
 TUNE_ATTRS: dict[str, str] = {

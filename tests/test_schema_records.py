@@ -81,3 +81,71 @@ def test_a_tune_group_without_its_sample_period_is_a_one_line_error(tmp_path):
     with pytest.raises(FrfidError, match=r"s\.h5: /tune/joint2: dt: missing \(expected") as e:
         read_tune_records(path)
     assert "\n" not in str(e.value)
+
+
+def _measurement(tmp_path, float32=False):
+    from types import SimpleNamespace
+
+    from frfid.frf import FRF
+    from frfid.measure.store import write_measurement
+
+    rng = np.random.default_rng(4)
+    n_exp, N, n, F = 2, 64, 2, 5
+    rec = SimpleNamespace(fs_hz=200.0, t=np.arange(N) / 200.0, d=rng.normal(size=(n_exp, N)),
+                          u=rng.normal(size=(n_exp, N, n)), y=rng.normal(size=(n_exp, N, n)),
+                          excited=(0, 1))
+    shape = (n, n, F)
+    H = rng.normal(size=shape) + 1j * rng.normal(size=shape)
+    frf = FRF(np.linspace(1.0, 5.0, F), H, coherence=rng.uniform(size=shape),
+              H_std=rng.uniform(size=shape), extras={"H_std_noise": rng.uniform(size=shape)})
+    settings = {"window": "hann", "nperseg": 16, "overlap": 0.5}
+    path = write_measurement(tmp_path / "m.h5", rec, frf, robot_name="imported",
+                             excitation={"kind": "noise", "band_hz": [1.0, 50.0]},
+                             settings=settings, units={"y": "m"},
+                             experiment_attrs={"seed": 3, "request": {"seed": 3}},
+                             float32=float32)
+    return path, rec, frf, settings
+
+
+@pytest.mark.parametrize("float32", [False, True])
+def test_experiment_records_round_trip(tmp_path, float32):
+    from frfid.measure.store import (
+        StoredExperiments,
+        read_experiments,
+        write_experiment,
+    )
+
+    path, rec, _, _ = _measurement(tmp_path, float32)
+    got = read_experiments(path)
+    cast = (lambda x: x.astype(np.float32).astype(float)) if float32 else (lambda x: x)
+    want = StoredExperiments(
+        fs_hz=200.0, t=rec.t, d=cast(rec.d), u=cast(rec.u), y=cast(rec.y), excited=(0, 1),
+        excitation={"kind": "noise", "band_hz": [1.0, 50.0]},
+        units={"t": "s", "d": "N m", "u": "N m", "y": "m"},
+        raw_dtype="float32" if float32 else "float64",
+        attrs={"seed": 3, "request": {"seed": 3}},
+    )
+    assert_same_record(got, want)
+    assert got.duration_s == pytest.approx(64 / 200.0)
+    with h5py.File(tmp_path / "again.h5", "w") as f:  # the record written again reads equal
+        write_experiment(f, got)
+    assert_same_record(read_experiments(tmp_path / "again.h5"), got)
+
+
+def test_frf_records_round_trip(tmp_path):
+    from frfid.measure.store import FrfRecord, read_frf_record, write_frf
+
+    path, _, frf, settings = _measurement(tmp_path)
+    got = read_frf_record(path)
+    assert got.settings == settings
+    assert got.units["H"] == "rad/(N m)" and got.units["coherence"] == "1"
+    for name in ("freq_hz", "H", "coherence", "H_std"):
+        np.testing.assert_array_equal(getattr(got.frf, name), getattr(frf, name))
+    assert got.frf.H_sens is None and set(got.frf.extras) == {"H_std_noise"}
+    np.testing.assert_array_equal(got.frf.extras["H_std_noise"], frf.extras["H_std_noise"])
+    with h5py.File(tmp_path / "again.h5", "w") as f:
+        write_frf(f, FrfRecord(got.frf, got.settings, got.units))
+    again = read_frf_record(tmp_path / "again.h5")
+    assert again.settings == got.settings and again.units == got.units
+    for name in ("freq_hz", "H", "coherence", "H_std"):
+        np.testing.assert_array_equal(getattr(again.frf, name), getattr(got.frf, name))

@@ -25,6 +25,7 @@ from typing import Any, Protocol
 import h5py
 import numpy as np
 
+from frfid import schema
 from frfid.errors import FrfidError
 from frfid.fileformat import (
     open_for_reading,
@@ -45,7 +46,13 @@ __all__ = [
     "describe_file",
     "read_controllers",
     "read_experiments",
+    "FrfRecord",
+    "read_frf_record",
     "read_frf_settings",
+    "write_experiment",
+    "write_experiment_header",
+    "write_frf",
+    "write_further_attrs",
     "write_measurement",
 ]
 
@@ -114,6 +121,13 @@ class StoredExperiments:
         The excitation description stored in ``/experiment`` attr ``excitation``.
     units : dict
         Units of ``t``, ``d``, ``u``, ``y`` as stored in the file.
+    raw_dtype : str
+        ``"float64"`` or ``"float32"``: how d, u, y are stored (read back as float64).
+    attrs : dict
+        The further ``/experiment`` attrs (``seed``, ``input_kind``, ``request``, ...;
+        JSON ones decoded).
+
+    :func:`write_experiment` writes this record and :func:`read_experiments` returns it.
     """
 
     fs_hz: float
@@ -124,6 +138,8 @@ class StoredExperiments:
     excited: tuple[int, ...]
     excitation: dict = field(default_factory=dict)
     units: dict = field(default_factory=dict)
+    raw_dtype: str = "float64"
+    attrs: dict = field(default_factory=dict)
 
     @property
     def duration_s(self) -> float:
@@ -227,23 +243,22 @@ def write_measurement(
     'm.h5'
     """
     t, d, u, y, excited = _checked_arrays(record)
-    excitation_json = _excitation_json(excitation)
-    units = {**_RIG_UNITS, **(units or {})}
+    stored = StoredExperiments(
+        fs_hz=float(record.fs_hz), t=t, d=d, u=u, y=y, excited=excited,
+        excitation=json.loads(_excitation_json(excitation)),
+        units={**_RIG_UNITS, **(units or {})},
+        raw_dtype=np.dtype(np.float32 if float32 else np.float64).name,
+        attrs=dict(experiment_attrs or {}),
+    )
 
     def fill(f: h5py.File) -> None:
         write_root_attrs(f, robot_name)
         if robot_text is not None:
             f.create_dataset("robot", data=robot_text, dtype=h5py.string_dtype())
-        _write_experiment(f, float(record.fs_hz), t, d, u, y, excited, excitation_json, units,
-                          np.float32 if float32 else np.float64)
-        for key, value in (experiment_attrs or {}).items():
-            if isinstance(value, str | int | float | bool | np.generic):
-                f["experiment"].attrs[key] = value
-            else:
-                write_json_attr(f["experiment"], key, value)
+        write_experiment(f, stored)
         if controllers:
             _write_controllers(f, controllers)
-        _write_frf(f, frf, settings, frf_units)
+        write_frf(f, FrfRecord(frf, settings, {**_FRF_UNITS, **(frf_units or {})}))
 
     try:
         return write_new_file(path, fill, force=force, kind="measurement")
@@ -285,31 +300,40 @@ def _excitation_json(excitation: Any) -> str:
 
 
 
-def _write_experiment(
-    f: h5py.File,
-    fs_hz: float,
-    t: np.ndarray,
-    d: np.ndarray,
-    u: np.ndarray,
-    y: np.ndarray,
-    excited: tuple[int, ...],
-    excitation_json: str,
-    units: dict[str, str],
-    raw_dtype: type = np.float64,
-) -> None:
-    g = f.create_group("experiment")
-    g.attrs["fs"] = fs_hz
-    g.attrs["raw_dtype"] = np.dtype(raw_dtype).name
-    g.attrs["duration"] = t.size / fs_hz
-    g.attrs["excitation"] = excitation_json
-    for e, k in enumerate(excited):
-        j = g.create_group(f"joint{k + 1}")
+def write_experiment_header(g: h5py.Group, fs_hz: float, n_samples: int, raw_dtype: Any,
+                            excitation: dict[str, Any]) -> None:
+    """``/experiment``'s attrs: sample rate (Hz), raw dtype, record length (s) of
+    ``n_samples`` and the excitation (JSON). Shared by :func:`write_experiment` and the
+    streamed measurement (:mod:`frfid.measure.stream`), which fills the datasets itself."""
+    names = schema.EXPERIMENT_ATTRS
+    g.attrs[names["fs_hz"]] = float(fs_hz)
+    g.attrs[names["raw_dtype"]] = np.dtype(raw_dtype).name
+    g.attrs[names["duration_s"]] = n_samples / fs_hz
+    g.attrs[names["excitation"]] = json.dumps(excitation, default=json_default)
+
+
+def write_further_attrs(g: h5py.Group, attrs: dict[str, Any]) -> None:
+    """Further attrs of a group: scalars as they are, anything else as JSON."""
+    for key, value in attrs.items():
+        if isinstance(value, str | int | float | bool | np.generic):
+            g.attrs[key] = value
+        else:
+            write_json_attr(g, key, value)
+
+
+def write_experiment(f: h5py.File, rec: StoredExperiments) -> None:
+    """Write ``/experiment`` from a record (what :func:`read_experiments` returns)."""
+    g = f.create_group(schema.EXPERIMENT)
+    write_experiment_header(g, rec.fs_hz, rec.t.size, rec.raw_dtype, rec.excitation)
+    raw = np.dtype(rec.raw_dtype)
+    for e, k in enumerate(rec.excited):
+        j = g.create_group(schema.joint_group(k + 1))
         # t is the same in every experiment and compresses to almost nothing; the noisy
         # signals do not (gzip saves ~20 % at 5x the write time), so they stay plain.
-        _dataset(j, "t", t, units["t"], compression="gzip", shuffle=True)
-        _dataset(j, "d", d[e].astype(raw_dtype, copy=False), units["d"])
-        _dataset(j, "u", u[e].astype(raw_dtype, copy=False), units["u"])
-        _dataset(j, "y", y[e].astype(raw_dtype, copy=False), units["y"])
+        _dataset(j, "t", rec.t, rec.units["t"], compression="gzip", shuffle=True)
+        for key in ("d", "u", "y"):
+            _dataset(j, key, getattr(rec, key)[e].astype(raw, copy=False), rec.units[key])
+    write_further_attrs(g, rec.attrs)
 
 
 def _dataset(g: h5py.Group, name: str, data: np.ndarray, unit: str, **kw: Any) -> h5py.Dataset:
@@ -331,11 +355,29 @@ def _write_controllers(f: h5py.File, controllers: list[ControllerRecord]) -> Non
             j.attrs["fs"] = float(c.fs_hz) if c.fs_hz is not None else np.nan
 
 
-def _write_frf(
-    f: h5py.File, frf: FRF, settings: dict[str, Any], units: dict[str, str] | None
-) -> None:
-    units = {**_FRF_UNITS, **(units or {})}
-    g = f.create_group("frf")
+@dataclass
+class FrfRecord:
+    """The ``/frf`` group: what :func:`write_frf` writes and :func:`read_frf_record` returns.
+
+    Attributes
+    ----------
+    frf : FRF
+        Its ``fs_hz`` and ``input_kind`` come from ``/experiment``, not from ``/frf``.
+    settings : dict
+        The spectral settings (attr ``settings``, JSON; its scalars also as attrs).
+    units : dict
+        The ``units`` attr of each dataset, by name.
+    """
+
+    frf: FRF
+    settings: dict[str, Any] = field(default_factory=dict)
+    units: dict[str, str] = field(default_factory=dict)
+
+
+def write_frf(f: h5py.File, rec: FrfRecord) -> None:
+    """Write ``/frf`` from a record (the rig's units for any dataset ``units`` lacks)."""
+    frf, settings, units = rec.frf, rec.settings, {**_FRF_UNITS, **rec.units}
+    g = f.create_group(schema.FRF)
     _dataset(g, "freq", frf.freq_hz, units["freq"])
     for name in ("H", "H_sens", "S", "PS", "coherence", "H_std"):
         value = getattr(frf, name)
@@ -347,6 +389,26 @@ def _write_frf(
         if isinstance(value, str | int | float | bool | np.generic) and value is not None:
             g.attrs[key] = value
     write_json_attr(g, "settings", settings)
+
+
+def read_frf_record(path: str | Path) -> FrfRecord:
+    """Read ``/frf`` as the record :func:`write_frf` took (every dataset, extras too).
+
+    Raises
+    ------
+    FrfidError
+        As :func:`frfid.fileformat.read_frf`.
+    """
+    from frfid.fileformat import read_frf
+
+    path = Path(path)
+    frf = read_frf(path, extras=True)
+    with open_for_reading(path) as f:
+        g = f[schema.FRF]
+        units = {name: _attr_str(ds, "units") for name, ds in g.items()
+                 if isinstance(ds, h5py.Dataset) and "units" in ds.attrs}
+        settings = read_json_attr(g, "settings", default={}) or {}
+    return FrfRecord(frf, settings, units)
 
 
 def read_experiments(path: str | Path) -> StoredExperiments:
@@ -377,8 +439,9 @@ def read_experiments(path: str | Path) -> StoredExperiments:
         if "experiment" not in f:
             raise FrfidError(f"{path}: /experiment: missing (this file holds no raw data)")
         g = f["experiment"]
-        if "fs" not in g.attrs:
-            raise FrfidError(f"{path}: /experiment: attr fs missing")
+        names = schema.EXPERIMENT_ATTRS
+        if names["fs_hz"] not in g.attrs:
+            raise FrfidError(f"{path}: /experiment: attr {names['fs_hz']} missing")
         joints = _joint_groups(g)
         if not joints:
             raise FrfidError(f"{path}: /experiment: expected joint<k> groups, found none")
@@ -412,14 +475,16 @@ def read_experiments(path: str | Path) -> StoredExperiments:
         except ValueError:
             raise FrfidError(f"{path}: /experiment: joints record different channels") from None
         return StoredExperiments(
-            fs_hz=float(g.attrs["fs"]),
+            fs_hz=float(g.attrs[names["fs_hz"]]),
             t=t,
             d=np.stack(ds),
             u=u,
             y=y,
             excited=tuple(k - 1 for k in joints),
-            excitation=read_json_attr(g, "excitation", default={}) or {},
+            excitation=read_json_attr(g, names["excitation"], default={}) or {},
             units=units,
+            raw_dtype=_attr_str(g, names["raw_dtype"], "float64"),
+            attrs=_further_attrs(g, set(names.values())),
         )
 
 
@@ -456,6 +521,20 @@ def read_frf_settings(path: str | Path) -> dict[str, Any]:
         if "frf" not in f:
             raise FrfidError(f"{path}: /frf: missing (expected an FRF group; run frfid measure)")
         return read_json_attr(f["frf"], "settings", default={}) or {}
+
+
+def _further_attrs(g: h5py.Group, known: set[str]) -> dict[str, Any]:
+    """The attrs of ``g`` not in ``known``, JSON ones (:data:`frfid.schema.JSON_ATTRS`)
+    decoded, text as str."""
+    out: dict[str, Any] = {}
+    for key, value in g.attrs.items():
+        if key in known:
+            continue
+        if key in schema.JSON_ATTRS and isinstance(value, str | bytes):
+            out[key] = read_json_attr(g, key)
+        else:
+            out[key] = value.decode() if isinstance(value, bytes) else value
+    return out
 
 
 def _joint_groups(g: h5py.Group) -> list[int]:

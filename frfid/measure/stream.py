@@ -24,7 +24,7 @@ import h5py
 import numpy as np
 
 from frfid.errors import FrfidError
-from frfid.fileformat import write_json_attr, write_new_file, write_root_attrs
+from frfid.fileformat import write_new_file, write_root_attrs
 from frfid.frf import FRF
 from frfid.measure.estimate import (
     SpectralSettings,
@@ -42,9 +42,11 @@ from frfid.measure.rig import (
 from frfid.measure.store import (
     _RIG_UNITS,
     ControllerRecord,
-    _excitation_json,
+    FrfRecord,
     _write_controllers,
-    _write_frf,
+    write_experiment_header,
+    write_frf,
+    write_further_attrs,
 )
 from frfid.measure.welch import WelchAccumulator
 from frfid.robots import Robot
@@ -108,10 +110,7 @@ def write_streamed_measurement(
         write_root_attrs(f, robot.name)
         f.create_dataset("robot", data=robot.source_text, dtype=h5py.string_dtype())
         g = f.create_group("experiment")
-        g.attrs["fs"] = float(fs_hz)
-        g.attrs["raw_dtype"] = np.dtype(raw_dtype).name
-        g.attrs["duration"] = n_samples / fs_hz
-        g.attrs["excitation"] = _excitation_json(spec)
+        write_experiment_header(g, fs_hz, n_samples, raw_dtype, spec.to_json())
         sets: dict[int, dict[str, h5py.Dataset]] = {}
         accs: dict[int, WelchAccumulator] = {}
 
@@ -135,11 +134,7 @@ def write_streamed_measurement(
             robot, spec, fs_hz, duration_s, seed, sink=sink, chunk_samples=chunk_samples,
             progress=sim_progress, excited=excited,
         )
-        for key, value in experiment_attrs(exp).items():
-            if isinstance(value, str | int | float | bool | np.generic):
-                g.attrs[key] = value
-            else:
-                write_json_attr(g, key, value)
+        write_further_attrs(g, experiment_attrs(exp))
         _write_controllers(f, [
             ControllerRecord(np.asarray(j.controller_num), np.asarray(j.controller_den), nd, dd,
                              fs_hz)
@@ -152,7 +147,7 @@ def write_streamed_measurement(
             acc, fs_hz, n, order, settings=spectral,
             controller_frf=controller_frf(robot, fs_hz),
         )
-        _write_frf(f, frf, settings_attrs(exp), None)
+        write_frf(f, FrfRecord(frf, settings_attrs(exp)))
         result["exp"], result["frf"] = exp, frf
 
     try:
