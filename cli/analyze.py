@@ -19,6 +19,12 @@ __all__ = ["register"]
 _PARAMS_HELP = ("Analysis settings (TOML); default the built-in analyze/default.toml "
                 "(docs/ANALYZE.md).")
 _OUT_HELP = "Results file (HDF5); the analysis' group is replaced, others are kept."
+_WORKERS_HELP = ("Local worker processes for the independent simulations; default the CPUs "
+                 "available (at most one per task), 1 runs in this process. The results do "
+                 "not depend on it.")
+_SCHEDULER_HELP = ("Run on a Dask cluster: the scheduler's address, tcp://host:port "
+                   "(pip install \"frfid[cluster]\"), as frfid sweep --scheduler.")
+_TIMEOUT_HELP = "Seconds to wait for the Dask scheduler to answer."
 
 
 def _num(value: Any, fmt: str = ".4g") -> str:
@@ -70,20 +76,27 @@ def register(app: typer.Typer) -> None:
         plot: Annotated[Path | None, typer.Option(
             help="Folder for zwidth_<robot>.png; default analyze_plots beside --out.")] = None,
         no_plot: Annotated[bool, typer.Option("--no-plot", help="Write no figure.")] = False,
+        workers: Annotated[int | None, typer.Option(help=_WORKERS_HELP)] = None,
+        scheduler: Annotated[str | None, typer.Option(help=_SCHEDULER_HELP)] = None,
+        timeout: Annotated[float, typer.Option(help=_TIMEOUT_HELP)] = 10.0,
         json: json_option("Print the report as JSON on stdout.") = False,
     ) -> None:
         """Z-width: the stable virtual walls (K, B) each joint renders when sampled.
 
         Bisection in K for every B of the grid (a simulated joint with its inertia,
         flexible mode, Coulomb friction, encoder quantisation and actuator limit),
-        against Colgate & Schenkel's passivity bound K < 2 (b - |B|) / T.
+        against Colgate & Schenkel's passivity bound K < 2 (b - |B|) / T. The
+        bisections of the rates, joints and (with several workers) parts of the
+        damping grid run in parallel (--workers, --scheduler).
         """
         from frfid.analyze.workflow import run_zwidth
 
-        with user_errors({"rate_hz": "--rate-hz"}), \
+        with user_errors({"rate_hz": "--rate-hz", "workers": "--workers"}), \
                 progress_bar("zwidth", enabled=not json) as update:
             rep = run_zwidth(robot, params=params, rate_hz=rate_hz, joints=joint, out=out,
-                             plot_dir=plot, plots=not no_plot, progress=update)
+                             plot_dir=plot, plots=not no_plot, progress=update,
+                             workers=workers, scheduler=scheduler, timeout_s=timeout,
+                             message=update.say)
         if json:
             print_json(strict_json(rep))
         else:
@@ -153,20 +166,27 @@ def register(app: typer.Typer) -> None:
         plot: Annotated[Path | None, typer.Option(
             help="Folder for delay.png; default analyze_plots beside --out.")] = None,
         no_plot: Annotated[bool, typer.Option("--no-plot", help="Write no figure.")] = False,
+        workers: Annotated[int | None, typer.Option(help=_WORKERS_HELP)] = None,
+        scheduler: Annotated[str | None, typer.Option(help=_SCHEDULER_HELP)] = None,
+        timeout: Annotated[float, typer.Option(help=_TIMEOUT_HELP)] = 10.0,
         json: json_option("Print the report as JSON on stdout.") = False,
     ) -> None:
         """Largest stable round-trip delay, and the scenario with passivity control.
 
         Bisection of the round-trip delay of the plain position/force architecture in
         each environment (stable: no divergence, one contact per touch, bounded force),
-        then the scenario with passivity control at the settings' round trip (700 ms).
+        then the scenario with passivity control at the settings' round trip (700 ms)
+        and at the grid's. The bisections (one per environment) and the single runs
+        run in parallel (--workers, --scheduler).
         """
         from frfid.analyze.workflow import run_delay
 
-        with user_errors(), progress_bar("delay", enabled=not json) as update:
+        with user_errors({"workers": "--workers"}), \
+                progress_bar("delay", enabled=not json) as update:
             rep = run_delay(params=params, models=models, master_path=master,
                             slave_path=slave, out=out, progress=update, plot_dir=plot,
-                            plots=not no_plot)
+                            plots=not no_plot, workers=workers, scheduler=scheduler,
+                            timeout_s=timeout, message=update.say)
         if json:
             print_json(strict_json(rep))
             return

@@ -79,7 +79,7 @@ def test_cli_delay_json(tmp_path):
     params.write_text(DELAY_PARAMS)
     out = tmp_path / "a.h5"
     r = CliRunner().invoke(app, ["analyze", "delay", "--models", "robots", "--params",
-                                 str(params), "--out", str(out), "--json"])
+                                 str(params), "--out", str(out), "--json", "--workers", "1"])
     assert r.exit_code == 0, r.output
     rep = json.loads(r.stdout)
     plain = rep["plain"]["holonomic"]

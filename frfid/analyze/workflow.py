@@ -6,6 +6,7 @@ prints); the report is a JSON-ready dict.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -19,7 +20,7 @@ from frfid.analyze.params import (
     zwidth_params,
 )
 from frfid.analyze.store import write_group
-from frfid.analyze.zwidth import ZWidthResult, wall_joint, zwidth, zwidth_figure
+from frfid.analyze.zwidth import ZWidthResult, wall_joint, zwidth_figure
 from frfid.errors import FrfidError
 from frfid.robots import load_robot
 
@@ -43,6 +44,10 @@ def run_zwidth(
     plot_dir: Path | None = None,
     plots: bool = True,
     progress: Progress | None = None,
+    workers: int | None = None,
+    scheduler: str | None = None,
+    timeout_s: float = 10.0,
+    message: Callable[[str], None] | None = None,
 ) -> dict[str, Any]:
     """Z-width of a robot's joints at the main rate and the comparison rates.
 
@@ -62,6 +67,12 @@ def run_zwidth(
         Folder of ``zwidth_<robot>.png`` (default ``<out folder>/analyze_plots``).
     plots : bool
     progress : callable, optional
+    workers, scheduler, timeout_s, message
+        Where the bisections run (:mod:`frfid.analyze.parallel`): ``workers`` local
+        processes (default :func:`frfid.sweep.execute.default_workers`, the CPUs this
+        process may use, at most one per task; 1: this process) or the Dask scheduler
+        at ``scheduler`` (``tcp://host:port``, ``timeout_s`` to answer); ``message``
+        gets one-line notes. The results do not depend on it.
 
     Returns
     -------
@@ -86,19 +97,8 @@ def run_zwidth(
     idx = list(range(rob.n_joints)) if not joints else [j - 1 for j in joints]
     walls = [wall_joint(rob, i, flex=p.flexible_mode, friction=p.friction,
                         quantisation=p.quantisation, saturation=p.saturation) for i in idx]
-    results: list[ZWidthResult] = []
-    total = len(rates) * len(walls)
-    from dataclasses import replace
-
-    for ri, rate in enumerate(rates):
-        for wi, wall in enumerate(walls):
-            done = ri * len(walls) + wi
-
-            def sub(f: float, done: int = done) -> None:
-                if progress is not None:
-                    progress((done + f) / total)
-
-            results.append(zwidth(wall, replace(p.settings, rate_hz=rate), sub))
+    results = _zwidth_results(walls, p.settings, rates, workers, scheduler, timeout_s,
+                              progress, message)
     ratios = {}
     for rate in rates:
         vals = np.concatenate([r.ratio() for r in results if r.rate_hz == rate])
@@ -139,6 +139,109 @@ def run_zwidth(
         "settings": settings,
         "files": files,
     }
+
+
+def _n_workers(workers: int | None, scheduler: str | None, n_tasks: int) -> int:
+    """Local processes: ``workers`` or the CPUs available, at most one per task."""
+    from frfid.sweep.execute import default_workers
+
+    if workers is not None and workers < 1:
+        raise FrfidError(f"workers {workers}: expected a positive number of processes",
+                         parameter="workers")
+    if scheduler is not None:
+        return workers or 1
+    return max(1, min(workers or default_workers(), n_tasks))
+
+
+def _zwidth_results(walls: list[Any], settings: Any, rates: list[float],
+                    workers: int | None, scheduler: str | None, timeout_s: float,
+                    progress: Progress | None,
+                    message: Callable[[str], None] | None) -> list[ZWidthResult]:
+    """Per rate and wall (in that order) the Z-width, its bisections run as tasks."""
+    from dataclasses import replace
+
+    from frfid.analyze.parallel import (
+        ZWidthContext,
+        run_tasks,
+        zwidth_chunks,
+        zwidth_task,
+        zwidth_warm_up,
+    )
+    from frfid.analyze.zwidth import zwidth_result
+
+    per_rate = {rate: replace(settings, rate_hz=rate) for rate in rates}
+    damping = np.asarray(settings.damping_grid, float)
+    pairs = [(rate, wi) for rate in rates for wi in range(len(walls))]
+    n = _n_workers(workers, scheduler, len(pairs) * damping.size)
+    parts = zwidth_chunks(damping.size, len(pairs), n)
+    tasks = [{"rate_hz": rate, "wall": wi, "damping": part.tolist(), "pair": k}
+             for k, (rate, wi) in enumerate(pairs)
+             for part in np.array_split(damping, parts)]
+    # a sample costs about the same at every rate: the long tasks (high rate) first
+    order = sorted(range(len(tasks)), key=lambda i: -tasks[i]["rate_hz"] * len(
+        tasks[i]["damping"]))
+    values, _ = run_tasks(ZWidthContext(list(walls), per_rate), [tasks[i] for i in order],
+                          zwidth_task, zwidth_warm_up,
+                          [tasks[i]["rate_hz"] * len(tasks[i]["damping"]) for i in order],
+                          workers=n, scheduler=scheduler, timeout_s=timeout_s,
+                          progress=progress, message=message)
+    by_pair: dict[int, list[np.ndarray]] = {k: [] for k in range(len(pairs))}
+    for i, value in sorted(zip(order, values, strict=True), key=lambda iv: iv[0]):
+        by_pair[tasks[i]["pair"]].append(value)
+    return [zwidth_result(walls[wi], per_rate[rate], np.hstack(by_pair[k]))
+            for k, (rate, wi) in enumerate(pairs)]
+
+
+def _delay_tasks(p: Any, plots: bool) -> tuple[list[dict[str, Any]], list[float]]:
+    """The delay study's tasks and their costs (in runs), bisections spread among the
+    single runs (so that every worker has short tasks to report while one bisects)."""
+    bisect_runs = 2 + math.ceil(math.log2(p.max_round_trip_s / p.tolerance_s))
+    singles = [{"kind": "run", "environment": env, "round_trip_s": rt, "passivity": control,
+                "k": k, "traces": plots and k == 0}
+               for env in p.environments for control in p.passivity
+               for k, rt in enumerate([p.passivity_round_trip_s, *p.grid_round_trip_s])]
+    bisects = [{"kind": "bisect", "environment": env, "hi_s": p.max_round_trip_s,
+                "tol_s": p.tolerance_s} for env in p.environments]
+    step = len(singles) / max(len(bisects), 1)
+    tasks: list[dict[str, Any]] = []
+    for i, b in enumerate(bisects):
+        tasks.append(b)
+        tasks.extend(singles[round(i * step):round((i + 1) * step)])
+    return tasks, [bisect_runs if t["kind"] == "bisect" else 1 for t in tasks]
+
+
+def _delay_tasks_run(p: Any, inputs: Any, scenario: Any, plots: bool, workers: int | None,
+                     scheduler: str | None, timeout_s: float, progress: Progress | None,
+                     message: Callable[[str], None] | None) -> tuple[dict, dict, dict, dict]:
+    """Run the delay study's tasks; ``plain``, ``passivity`` (DelayRun), ``grid``,
+    ``zero_delay`` as :func:`run_delay` reports them."""
+    from frfid.analyze.parallel import DelayContext, delay_task, delay_warm_up, run_tasks
+
+    tasks, weights = _delay_tasks(p, plots)
+    ctx = DelayContext(scenario, inputs.master, inputs.slave, inputs.models,
+                       tuple(p.environments))
+    values, _ = run_tasks(ctx, tasks, delay_task, delay_warm_up, weights,
+                          workers=_n_workers(workers, scheduler, len(tasks)),
+                          scheduler=scheduler, timeout_s=timeout_s, progress=progress,
+                          message=message)
+    envs = list(p.environments)
+    got = {(t["kind"], t["environment"], t.get("passivity"), t.get("k")): v
+           for t, v in zip(tasks, values, strict=True)}
+    plain: dict[str, Any] = {}
+    zero: dict[str, Any] = {}
+    for env in envs:
+        lo, hi, runs = got["bisect", env, None, None]
+        best = max((r for r in runs if r.stable), key=lambda r: r.round_trip_s)
+        plain[env] = {"stable_round_trip_s": lo,
+                      "unstable_round_trip_s": None if not np.isfinite(hi) else hi,
+                      "largest_stable": best.to_dict(),
+                      "runs": [r.to_dict() for r in runs]}
+        zero[env] = runs[0].to_dict()
+    passive = {c: {env: got["run", env, c, 0] for env in envs} for c in p.passivity}
+    grid = {c: {env: [got["run", env, c, k].to_dict()
+                      for k in range(1, 1 + len(p.grid_round_trip_s))] for env in envs}
+            for c in p.passivity}
+    return plain, passive, grid, zero
 
 
 def load_models(models: str, master_path: Path, slave_path: Path) -> Any:
@@ -240,6 +343,10 @@ def run_delay(
     progress: Progress | None = None,
     plot_dir: Path | None = None,
     plots: bool = True,
+    workers: int | None = None,
+    scheduler: str | None = None,
+    timeout_s: float = 10.0,
+    message: Callable[[str], None] | None = None,
 ) -> dict[str, Any]:
     """Largest stable round-trip delay of the plain architecture, and passivity control.
 
@@ -249,6 +356,9 @@ def run_delay(
     each of ``grid_round_trip_s``. True plants.
     With ``plots``, ``delay.png`` in ``plot_dir`` (default ``<out folder>/analyze_plots``):
     forces and normal positions of the passivity-controlled runs.
+    The bisections (one task each) and the single runs are independent tasks run as
+    ``workers``/``scheduler`` say (as in :func:`run_zwidth`); the results do not depend
+    on it.
 
     Returns
     -------
@@ -259,7 +369,7 @@ def run_delay(
         dict per grid round trip]}}, ``zero_delay`` {env: DelayRun dict}, ``settings``,
         ``sources``, ``files``.
     """
-    from frfid.analyze.delay import delay_figure, delay_run, largest_stable_delay
+    from frfid.analyze.delay import delay_figure
     from frfid.simulate import load_scenario
 
     doc, source = load_params(params)
@@ -267,33 +377,8 @@ def run_delay(
     inputs = load_models(models, master_path, slave_path)
     scenario = load_scenario(p.scenario)
     envs = list(p.environments)
-    plain: dict[str, Any] = {}
-    passive: dict[str, Any] = {c: {} for c in p.passivity}
-    grid: dict[str, Any] = {c: {} for c in p.passivity}
-    zero: dict[str, Any] = {}
-    for i, env in enumerate(envs):
-        def sub(f: float, i: int = i) -> None:
-            if progress is not None:
-                progress((i + 0.9 * f) / len(envs))
-
-        lo, hi, runs = largest_stable_delay(
-            scenario, inputs.master, inputs.slave, inputs.models, env,
-            hi_s=p.max_round_trip_s, tol_s=p.tolerance_s, progress=sub)
-        best = max((r for r in runs if r.stable), key=lambda r: r.round_trip_s)
-        plain[env] = {"stable_round_trip_s": lo,
-                      "unstable_round_trip_s": None if not np.isfinite(hi) else hi,
-                      "largest_stable": best.to_dict(),
-                      "runs": [r.to_dict() for r in runs]}
-        zero[env] = runs[0].to_dict()
-        for control in p.passivity:
-            passive[control][env] = delay_run(
-                scenario, inputs.master, inputs.slave, inputs.models, env,
-                p.passivity_round_trip_s, control, traces=plots)
-            grid[control][env] = [
-                delay_run(scenario, inputs.master, inputs.slave, inputs.models, env, rt,
-                          control).to_dict() for rt in p.grid_round_trip_s]
-        if progress is not None:
-            progress((i + 1) / len(envs))
+    plain, passive, grid, zero = _delay_tasks_run(
+        p, inputs, scenario, plots, workers, scheduler, timeout_s, progress, message)
     settings = {"source": source, "scenario": p.scenario, "max_round_trip_s": p.max_round_trip_s,
                 "tolerance_s": p.tolerance_s, "passivity": list(p.passivity),
                 "passivity_round_trip_s": p.passivity_round_trip_s,

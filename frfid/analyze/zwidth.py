@@ -62,7 +62,9 @@ __all__ = [
     "wall_joint",
     "wall_stable",
     "zwidth",
+    "zwidth_brackets",
     "zwidth_figure",
+    "zwidth_result",
 ]
 
 
@@ -376,8 +378,34 @@ def zwidth(joint: WallJoint, settings: ZWidthSettings,
     FrfidError
         No B of the grid has a stable wall at ``k_min`` (no stable point in the grid).
     """
+    B = np.asarray(settings.damping_grid, float)
+    return zwidth_result(joint, settings, zwidth_brackets(joint, settings, B, progress))
+
+
+def zwidth_brackets(joint: WallJoint, settings: ZWidthSettings, damping: np.ndarray,
+                    progress: Callable[[float], None] | None = None) -> np.ndarray:
+    """The bisection in K for each B of ``damping`` (each B's bisection is independent).
+
+    Parameters
+    ----------
+    joint : WallJoint
+    settings : ZWidthSettings
+        Its ``damping_grid`` is not used: ``damping`` (a part of it, for a worker) is.
+    damping : ndarray, shape (n,)
+        Virtual damping B, N m s/rad.
+    progress : callable, optional
+
+    Returns
+    -------
+    ndarray, shape (4, n)
+        Rows: the largest stable K (NaN where ``k_min`` is unstable), the smallest
+        unstable K (NaN where ``k_max`` is stable), N m/rad; ``k_min`` stable,
+        ``k_max`` stable (0 or 1). The same per B whatever the other B's of the call
+        (the kernel runs each (K, B) pair on its own): a grid split across workers gives
+        the serial numbers.
+    """
     s = settings
-    B = np.asarray(s.damping_grid, float)
+    B = np.asarray(damping, float)
 
     def stable(K: np.ndarray, Bv: np.ndarray) -> np.ndarray:
         return wall_stable(joint, K, Bv, s.rate_hz, s.duration_s, s.initial_penetration_rad,
@@ -386,12 +414,6 @@ def zwidth(joint: WallJoint, settings: ZWidthSettings,
     ends = stable(np.concatenate([np.full(B.size, s.k_min), np.full(B.size, s.k_max)]),
                   np.concatenate([B, B]))
     lo_ok, hi_ok = ends[: B.size], ends[B.size:]
-    if not lo_ok.any():
-        raise FrfidError(
-            f"zwidth: joint {joint.name} at {s.rate_hz:g} Hz: no stable wall in the grid "
-            f"(K = {s.k_min:g} N m/rad is unstable for every B in {list(s.damping_grid)}); "
-            "lower zwidth.k_min or change zwidth.damping_grid"
-        )
     lo = np.where(lo_ok, s.k_min, np.nan)
     hi = np.where(hi_ok, np.nan, s.k_max)
     active = lo_ok & ~hi_ok
@@ -409,6 +431,28 @@ def zwidth(joint: WallJoint, settings: ZWidthSettings,
             progress((it + 1) / n_iter)
     if progress is not None:
         progress(1.0)
+    return np.vstack([lo, hi, lo_ok, hi_ok])
+
+
+def zwidth_result(joint: WallJoint, settings: ZWidthSettings,
+                  brackets: np.ndarray) -> ZWidthResult:
+    """The :class:`ZWidthResult` of :func:`zwidth_brackets` over the whole damping grid.
+
+    Raises
+    ------
+    FrfidError
+        No B of the grid has a stable wall at ``k_min`` (no stable point in the grid).
+    """
+    s = settings
+    B = np.asarray(s.damping_grid, float)
+    lo, hi = brackets[0], brackets[1]
+    lo_ok, hi_ok = brackets[2].astype(bool), brackets[3].astype(bool)
+    if not lo_ok.any():
+        raise FrfidError(
+            f"zwidth: joint {joint.name} at {s.rate_hz:g} Hz: no stable wall in the grid "
+            f"(K = {s.k_min:g} N m/rad is unstable for every B in {list(s.damping_grid)}); "
+            "lower zwidth.k_min or change zwidth.damping_grid"
+        )
     k_boundary = np.where(hi_ok, s.k_max, lo)
     return ZWidthResult(
         joint=joint.name, rate_hz=s.rate_hz, damping=B, k_boundary=k_boundary,

@@ -16,6 +16,11 @@ the first batch.
 
 Nothing here is a scheduler of its own: queues, retries and placement are the pool's or
 Dask's.
+
+The task is the sweep's :func:`~frfid.sweep.run.run_batch` by default; ``run`` and ``warm``
+make the same executors run any picklable, module-level ``run(ctx, batch) -> list`` with
+its ``warm(ctx) -> seconds`` (``frfid analyze delay | zwidth`` do: :mod:`frfid.analyze.
+parallel`).
 """
 
 from __future__ import annotations
@@ -38,6 +43,8 @@ OnRows = Callable[[list[dict[str, Any]]], None]
 _THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
 
 _WORKER_CONTEXT: SweepContext | None = None
+_WORKER_RUN: Callable[[Any, Batch], list] = run_batch
+_SWEEP_LOST = "the runs finished so far are in the table: run the sweep again to resume"
 
 
 def default_workers() -> int:
@@ -82,6 +89,9 @@ def execute(
     scheduler: Any = None,
     timeout_s: float = 10.0,
     message: Callable[[str], None] | None = None,
+    run: Callable[[Any, Batch], list] = run_batch,
+    warm: Callable[[Any], float] = warm_up,
+    lost: str = _SWEEP_LOST,
 ) -> dict[str, Any]:
     """Run every batch and hand each finished batch's rows to ``on_rows``.
 
@@ -99,6 +109,14 @@ def execute(
     timeout_s : float
         How long to wait for the scheduler to answer, s.
     message : callable, optional
+    run : callable
+        ``run(ctx, batch) -> list`` of rows, module-level (pickled by reference);
+        default the sweep's :func:`~frfid.sweep.run.run_batch`.
+    warm : callable
+        ``warm(ctx) -> seconds``, once in each worker before its first batch (default
+        the sweep's :func:`~frfid.sweep.run.warm_up`).
+    lost : str
+        What a worker's death leaves, for its error message.
 
     Returns
     -------
@@ -113,29 +131,38 @@ def execute(
         installed, or a worker died (the rows received so far were handed over).
     """
     say = message or (lambda text: None)
+    job = _Job(run, warm, lost)
     if scheduler:
-        return _run_dask(ctx, batches, on_rows, scheduler, timeout_s, say)
+        return _run_dask(ctx, batches, on_rows, scheduler, timeout_s, say, job)
     if workers <= 1:
-        warm = warm_up(ctx)
+        warm_s = warm(ctx)
         for batch in batches:  # in this process a row is handed over as soon as it is done
             for item in batch:
-                on_rows(run_batch(ctx, [item]))
-        return {"executor": "serial", "workers": 1, "warm_up_s": warm}
-    return _run_pool(ctx, batches, on_rows, workers, say)
+                on_rows(run(ctx, [item]))
+        return {"executor": "serial", "workers": 1, "warm_up_s": warm_s}
+    return _run_pool(ctx, batches, on_rows, workers, say, job)
+
+
+class _Job:
+    """The task pair of one :func:`execute` (picklable: module-level functions)."""
+
+    def __init__(self, run: Callable[[Any, Batch], list], warm: Callable[[Any], float],
+                 lost: str) -> None:
+        self.run, self.warm, self.lost = run, warm, lost
 
 
 # ------------------------------------------------------------------------ process pool
 
 
-def _init_worker(ctx: SweepContext) -> None:
-    global _WORKER_CONTEXT
-    _WORKER_CONTEXT = ctx
-    warm_up(ctx)
+def _init_worker(ctx: SweepContext, job: _Job) -> None:
+    global _WORKER_CONTEXT, _WORKER_RUN
+    _WORKER_CONTEXT, _WORKER_RUN = ctx, job.run
+    job.warm(ctx)
 
 
 def _pool_batch(batch: Batch) -> list[dict[str, Any]]:
     assert _WORKER_CONTEXT is not None, "worker not initialised"
-    return run_batch(_WORKER_CONTEXT, batch)
+    return _WORKER_RUN(_WORKER_CONTEXT, batch)
 
 
 @contextmanager
@@ -154,15 +181,16 @@ def _single_threaded_children() -> Iterator[None]:
 
 
 def _run_pool(ctx: SweepContext, batches: Sequence[Batch], on_rows: OnRows, workers: int,
-              say: Callable[[str], None]) -> dict[str, Any]:
+              say: Callable[[str], None], job: _Job) -> dict[str, Any]:
     from concurrent.futures.process import BrokenProcessPool
 
     mp = multiprocessing.get_context("forkserver")
-    mp.set_forkserver_preload(["frfid.sweep.run", "frfid.simulate.engine"])
+    mp.set_forkserver_preload(sorted({"frfid.sweep.run", "frfid.simulate.engine",
+                                      job.run.__module__}))
     say(f"starting {workers} worker processes (each loads the simulator kernel once)")
     with _single_threaded_children():
         pool = ProcessPoolExecutor(max_workers=workers, mp_context=mp,
-                                   initializer=_init_worker, initargs=(ctx,))
+                                   initializer=_init_worker, initargs=(ctx, job))
     try:
         pending = {pool.submit(_pool_batch, batch) for batch in batches}
         while pending:
@@ -171,9 +199,7 @@ def _run_pool(ctx: SweepContext, batches: Sequence[Batch], on_rows: OnRows, work
                 try:
                     rows = fut.result()
                 except BrokenProcessPool as exc:
-                    raise FrfidError(f"a worker process died ({exc}); the runs finished so "
-                                     "far are in the table: run the sweep again to "
-                                     "resume") from None
+                    raise FrfidError(f"a worker process died ({exc}); {job.lost}") from None
                 on_rows(rows)
     finally:
         pool.shutdown(wait=True, cancel_futures=True)
@@ -181,10 +207,6 @@ def _run_pool(ctx: SweepContext, batches: Sequence[Batch], on_rows: OnRows, work
 
 
 # --------------------------------------------------------------------------------- dask
-
-
-def _dask_warm_up(ctx: SweepContext) -> float:
-    return warm_up(ctx)
 
 
 def _connect(client_class: Any, address: str, timeout_s: float) -> Any:
@@ -231,7 +253,7 @@ def connect_scheduler(address: str, timeout_s: float = 10.0) -> Any:
 
 
 def _run_dask(ctx: SweepContext, batches: Sequence[Batch], on_rows: OnRows, scheduler: Any,
-              timeout_s: float, say: Callable[[str], None]) -> dict[str, Any]:
+              timeout_s: float, say: Callable[[str], None], job: _Job) -> dict[str, Any]:
     if isinstance(scheduler, str):
         say(f"connecting to the Dask scheduler at {scheduler} (timeout {timeout_s:g} s)")
         client = connect_scheduler(scheduler, timeout_s)
@@ -240,7 +262,7 @@ def _run_dask(ctx: SweepContext, batches: Sequence[Batch], on_rows: OnRows, sche
     address = client.scheduler.address
     try:
         with client.as_current():
-            return _dask_batches(client, ctx, batches, on_rows, address, timeout_s, say)
+            return _dask_batches(client, ctx, batches, on_rows, address, timeout_s, say, job)
     except TimeoutError as exc:
         raise FrfidError(f"scheduler {address}: no worker joined within {timeout_s:g} s "
                          f"({exc})", parameter="scheduler") from None
@@ -249,7 +271,8 @@ def _run_dask(ctx: SweepContext, batches: Sequence[Batch], on_rows: OnRows, sche
 
 
 def _dask_batches(client: Any, ctx: SweepContext, batches: Sequence[Batch], on_rows: OnRows,
-                  address: str, timeout_s: float, say: Callable[[str], None]) -> dict[str, Any]:
+                  address: str, timeout_s: float, say: Callable[[str], None],
+                  job: _Job) -> dict[str, Any]:
     from distributed import as_completed
 
     n = len(client.scheduler_info(n_workers=-1).get("workers", {}))
@@ -258,16 +281,15 @@ def _dask_batches(client: Any, ctx: SweepContext, batches: Sequence[Batch], on_r
         client.wait_for_workers(1, timeout=timeout_s)
     n = len(client.scheduler_info(n_workers=-1).get("workers", {}))
     say(f"{n} Dask worker(s): sending the inputs and loading the simulator kernel")
-    warm = client.run(_dask_warm_up, ctx)
+    warm = client.run(job.warm, ctx)
     remote = client.scatter(ctx, broadcast=True)
-    futures = [client.submit(run_batch, remote, batch, pure=False) for batch in batches]
+    futures = [client.submit(job.run, remote, batch, pure=False) for batch in batches]
     for fut in as_completed(futures):
         try:
             rows = fut.result()
         except Exception as exc:  # noqa: BLE001 - a task Dask gave up on
             raise FrfidError(f"scheduler {address}: a task failed on a worker "
-                             f"({type(exc).__name__}: {exc}); the runs finished so far "
-                             "are in the table: run the sweep again to resume",
+                             f"({type(exc).__name__}: {exc}); {job.lost}",
                              parameter="scheduler") from None
         on_rows(rows)
         fut.release()
