@@ -79,7 +79,7 @@ __all__ = [
 ]
 
 FORMAT_NAME = "frfid"
-FORMAT_VERSION = 2
+FORMAT_VERSION = 3
 _FRF_OPTIONAL = ("H_sens", "S", "PS", "coherence", "H_std")
 
 #: Seconds an update waits for another frfid command's lock on the same file before it
@@ -756,8 +756,10 @@ def read_frf(path: str | Path, extras: bool = False) -> FRF:
                 if extras and key not in (*_FRF_OPTIONAL, "freq", "H")
                 and isinstance(g[key], h5py.Dataset)}
         kind, _ = read_input_kind(f)
-        fs_name = schema.EXPERIMENT_ATTRS["fs_hz"]
-        fs = f["experiment"].attrs.get(fs_name) if "experiment" in f else None
+        fs = None
+        if "experiment" in f:
+            exp = f["experiment"].attrs
+            fs = exp.get(schema.stored_name(exp, schema.EXPERIMENT, "fs_hz"))
     try:
         fs_hz = float(np.asarray(fs, dtype=float).reshape(()))
     except (TypeError, ValueError):

@@ -218,7 +218,7 @@ def _check_attrs(g: h5py.Group, path: Path) -> None:
         where = f"{path}: {g.name}.attrs[{key!r}]"
         if key in _POSITIVE_ATTRS:
             value = g.attrs[key]
-            if key == "fs" and g.name.startswith("/controller"):
+            if key in ("fs", "fs_hz") and g.name.startswith("/controller"):
                 if not _is_real(value):  # NaN: the controller was continuous
                     raise FrfidError(f"{where}: expected a number, got {_short(value)}")
                 continue

@@ -3,8 +3,10 @@
 Every stage's store (:mod:`frfid.measure.store`, :mod:`frfid.fit.store`,
 :mod:`frfid.tune.store`, :mod:`frfid.simulate.store`) and the strict reader
 (:mod:`frfid.h5check`) take the names from here; docs/FORMAT.md describes them.
-Format version 2 (:data:`frfid.fileformat.FORMAT_VERSION`); version 1 files differ only
-in ``/tune`` (read by :func:`frfid.tune.store.read_tunes`).
+Format version 3 (:data:`frfid.fileformat.FORMAT_VERSION`): every numeric attribute's
+name ends in its unit (``_hz``, ``_s``, ``_deg``, ``_db``; none for ratios). Version 2
+names (:data:`RENAMED_IN_V3`) are still read, by :func:`stored_name`; version 1 files
+differ from version 2 only in ``/tune`` (read by :func:`frfid.tune.store.read_tune_records`).
 
 Per-joint groups are ``/<group>/joint<k>``, k = 1..n (the diagonal element of joint k);
 :func:`joint_group` makes the name and :func:`joint_number` parses it, the only place
@@ -16,11 +18,14 @@ Examples
 ('joint2', 2, None)
 >>> UNITS["fit"]["delay_s"]
 's'
+>>> stored_name({"fs": 4000.0}, EXPERIMENT, "fs_hz"), stored_name({}, EXPERIMENT, "fs_hz")
+('fs', 'fs_hz')
 """
 
 from __future__ import annotations
 
 from collections.abc import Iterable
+from typing import Any
 
 __all__ = [
     "CONTROLLER",
@@ -34,6 +39,7 @@ __all__ = [
     "NUMBER_ATTRS",
     "POLY_DATASETS",
     "POSITIVE_ATTRS",
+    "RENAMED_IN_V3",
     "ROBOT",
     "TUNE",
     "TUNE_ATTRS",
@@ -41,6 +47,8 @@ __all__ = [
     "joint_group",
     "joint_groups",
     "joint_number",
+    "older_names",
+    "stored_name",
 ]
 
 #: The environments of a scenario: the groups of a results file.
@@ -56,44 +64,57 @@ JSON_ATTRS: dict[str, type] = {
     "gain_margins": dict, "chain": dict, "metrics": dict, "diagnostics": dict,
     "request": dict, "band": list, "above_band": dict,
 }
-#: Numeric attributes that must be positive and finite.
-POSITIVE_ATTRS = ("fs", "bandwidth", "dt")
-#: Numeric attributes that must be finite numbers.
+#: Numeric attributes that must be positive and finite (version 3 and older names).
+POSITIVE_ATTRS = ("fs_hz", "bandwidth_hz", "dt_s", "fs", "bandwidth", "dt")
+#: Numeric attributes that must be finite numbers (version 3 and older names).
 NUMBER_ATTRS = (
-    "duration", "crossover_hz", "phase_margin", "phase_margin_target", "modulus_margin",
-    "closed_loop_bandwidth_hz", "are", "mre", "chi2", "delay_s", "known_delay_s",
-    "resolution_hz", "overlap",
+    "duration_s", "crossover_hz", "phase_margin_deg", "phase_margin_target_deg",
+    "phase_margin_sampled_deg", "modulus_margin", "closed_loop_bandwidth_hz", "are", "mre",
+    "chi2", "delay_s", "known_delay_s", "resolution_hz", "overlap",
+    "duration", "phase_margin", "phase_margin_target",
 )
 #: Polynomial datasets of ``/fit``, ``/tune`` and ``/controller`` joint groups
 #: (descending powers; ``*_d``: of z).
 POLY_DATASETS = ("num", "den", "num_d", "den_d")
 
-#: Units of the numeric attributes and datasets, per group (names without a unit suffix
-#: are v1/v2 names kept for old files; new names carry the suffix: ``crossover_hz``).
+#: Units of the numeric attributes and datasets, per group (version 3 names).
 UNITS: dict[str, dict[str, str]] = {
-    EXPERIMENT: {"fs": "Hz", "duration": "s", "rms_nm": "N m", "d": "N m", "u": "N m",
+    EXPERIMENT: {"fs_hz": "Hz", "duration_s": "s", "rms_nm": "N m", "d": "N m", "u": "N m",
                  "y": "rad", "t": "s"},
+    CONTROLLER: {"fs_hz": "Hz"},
     FRF: {"freq": "Hz", "H": "rad/(N m)", "resolution_hz": "Hz", "nperseg": "samples"},
     FIT: {"band": "Hz", "delay_s": "s", "known_delay_s": "s", "are": "1", "mre": "1"},
-    TUNE: {"bandwidth": "Hz", "crossover_hz": "Hz", "phase_margin": "deg",
-           "phase_margin_target": "deg", "peak_sensitivity_db": "dB", "modulus_margin": "1",
-           "closed_loop_bandwidth_hz": "Hz", "dt": "s"},
+    TUNE: {"bandwidth_hz": "Hz", "crossover_hz": "Hz", "phase_margin_deg": "deg",
+           "phase_margin_target_deg": "deg", "phase_margin_sampled_deg": "deg",
+           "peak_sensitivity_db": "dB", "modulus_margin": "1",
+           "closed_loop_bandwidth_hz": "Hz", "dt_s": "s", "sos_prewarp_hz": "Hz"},
+}
+
+#: Attributes renamed by format version 3 (the unit suffix): group -> {version-3 name:
+#: version-1/2 name}. Writers write the new names; readers take either, since the groups
+#: of one file can be of different versions (a stage rewrites only its own group).
+RENAMED_IN_V3: dict[str, dict[str, str]] = {
+    EXPERIMENT: {"fs_hz": "fs", "duration_s": "duration"},
+    CONTROLLER: {"fs_hz": "fs"},
+    TUNE: {"dt_s": "dt", "bandwidth_hz": "bandwidth", "phase_margin_deg": "phase_margin",
+           "phase_margin_target_deg": "phase_margin_target",
+           "phase_margin_sampled_deg": "phase_margin_sampled"},
 }
 
 #: ``/experiment`` attributes: :class:`frfid.measure.store.StoredExperiments` field ->
-#: on-disk name (format version 2 names).
+#: on-disk name (version 3).
 EXPERIMENT_ATTRS: dict[str, str] = {
-    "fs_hz": "fs", "duration_s": "duration", "raw_dtype": "raw_dtype",
+    "fs_hz": "fs_hz", "duration_s": "duration_s", "raw_dtype": "raw_dtype",
     "excitation": "excitation",
 }
 #: ``/tune/joint<k>`` attributes: :class:`frfid.tune.store.TuneRecord` field -> on-disk
-#: name (the fields carry the unit suffix; format version 2 names).
+#: name (version 3: the field names, units in the suffix).
 TUNE_ATTRS: dict[str, str] = {
-    "dt_s": "dt", "crossover_hz": "crossover_hz", "phase_margin_deg": "phase_margin",
+    "dt_s": "dt_s", "crossover_hz": "crossover_hz", "phase_margin_deg": "phase_margin_deg",
     "peak_sensitivity_db": "peak_sensitivity_db", "modulus_margin": "modulus_margin",
-    "closed_loop_bandwidth_hz": "closed_loop_bandwidth_hz", "bandwidth_hz": "bandwidth",
-    "phase_margin_target_deg": "phase_margin_target",
-    "phase_margin_sampled_deg": "phase_margin_sampled", "sos_prewarp_hz": "sos_prewarp_hz",
+    "closed_loop_bandwidth_hz": "closed_loop_bandwidth_hz", "bandwidth_hz": "bandwidth_hz",
+    "phase_margin_target_deg": "phase_margin_target_deg",
+    "phase_margin_sampled_deg": "phase_margin_sampled_deg", "sos_prewarp_hz": "sos_prewarp_hz",
     "origin": "origin", "designed_on": "designed_on", "created": "created",
     "frfid_version": "frfid_version", "stable_model": "stable_model",
     "stable_frf": "stable_frf", "feasible": "feasible",
@@ -103,6 +124,21 @@ TUNE_ATTRS: dict[str, str] = {
 }
 
 _JOINT = "joint"
+
+
+def stored_name(attrs: Any, group: str, name: str) -> str:
+    """The name attr ``name`` (version 3) is stored under in ``attrs`` (an h5py
+    ``AttributeManager`` or a dict) of a ``group`` member: ``name`` itself, else its
+    version-1/2 name (:data:`RENAMED_IN_V3`) when that is present, else ``name``."""
+    if name in attrs:
+        return name
+    old = RENAMED_IN_V3.get(group, {}).get(name)
+    return old if old is not None and old in attrs else name
+
+
+def older_names(group: str) -> set[str]:
+    """The version-1/2 names of ``group``'s renamed attributes."""
+    return set(RENAMED_IN_V3.get(group, {}).values())
 
 
 def joint_group(k: int) -> str:

@@ -163,7 +163,7 @@ def test_plot_writes_pngs(tmp_path):
 def test_show_text_and_json(slave_h5):
     res = _run("show", slave_h5)
     assert res.exit_code == 0, res.stderr
-    for text in ("frfid format 2", "robot slave", "/experiment", "/controller", "/frf",
+    for text in ("frfid format 3", "robot slave", "/experiment", "/controller", "/frf",
                  "3x3 FRF", "method=welch", "seed=0"):
         assert text in res.stdout, text
     info = json.loads(_run("show", slave_h5, "--json").stdout)

@@ -174,7 +174,7 @@ def test_matlab_file(tuned, tmp_path):
         np.testing.assert_array_equal(s.den, t["den"])
         assert s.Ts == 1e-3 and s.rate_hz == 1000.0 and s.method == "tustin"
         assert s.prewarp_hz == pytest.approx(t["crossover_hz"])
-        assert s.margins.phase_margin_deg == pytest.approx(t["phase_margin"])
+        assert s.margins.phase_margin_deg == pytest.approx(t["phase_margin_deg"])
         lower = t["gain_margins"]["lower_db"]
         assert s.margins.gain_margin_lower_db == pytest.approx(np.nan if lower is None else lower,
                                                              nan_ok=True)
@@ -316,7 +316,7 @@ def test_show_prints_the_sections(tuned, tmp_path):
     path = tmp_path / "show.h5"
     shutil.copy(tuned, path)
     with h5py.File(path, "r+") as f:
-        f["experiment"].attrs["duration"] = 64 / 4000.0  # what frfid measure writes
+        f["experiment"].attrs["duration_s"] = 64 / 4000.0  # what frfid measure writes
     res = runner.invoke(app, ["show", str(path)])
     assert res.exit_code == 0, res.stderr
     sos = read_tunes(path)["joint2"]["sos"]

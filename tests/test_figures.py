@@ -45,7 +45,7 @@ def test_stored_tune_figure_nichols_crosses_at_the_stored_margin(tuned) -> None:
     ph, mag = np.asarray(model.get_xdata()), np.asarray(model.get_ydata())
     k = np.flatnonzero(np.diff(np.sign(mag)))[0]  # the 0 dB crossing
     ph0 = ph[k] + (ph[k + 1] - ph[k]) * (0 - mag[k]) / (mag[k + 1] - mag[k])
-    assert ph0 == pytest.approx(-180 + float(entry["phase_margin"]), abs=0.2)
+    assert ph0 == pytest.approx(-180 + float(entry["phase_margin_deg"]), abs=0.2)
     # the |S| = peak contour touches the curve: min |1 + L| over the curve is 1/Ms
     L = 10 ** (mag / 20) * np.exp(1j * np.radians(ph))
     ms = 10 ** (float(entry["peak_sensitivity_db"]) / 20)

@@ -66,13 +66,13 @@ def test_show_reads_v1_and_says_what_it_assumed() -> None:
     assert "input_kind=command (assumed" in res.stdout
 
 
-def test_tuning_a_v1_file_writes_version_2(tmp_path: Path) -> None:
+def test_tuning_a_v1_file_writes_the_current_version(tmp_path: Path) -> None:
     path = Path(shutil.copy(V1, tmp_path / "v1.h5"))
     res = CliRunner().invoke(app, ["tune", str(path), "--bandwidth", "25", "--rate", "400",
                                    "--joint", "2", "--force"])
     assert res.exit_code == 0, res.output
     with h5py.File(path) as f:
-        assert f.attrs["format_version"] == FORMAT_VERSION == 2
+        assert f.attrs["format_version"] == FORMAT_VERSION == 3
         g = f["tune/joint2"].attrs
         assert g["modulus_margin"] == pytest.approx(10 ** (-g["peak_sensitivity_db"] / 20))
     tunes = read_tunes(path)  # joint1/3 are still version-1 groups, read with v2 names
@@ -134,3 +134,50 @@ def _flat(d: dict, prefix: str = ""):
             yield from _flat(v, f"{prefix}{k}.")
         else:
             yield f"{prefix}{k}", v
+
+
+def test_a_v2_file_reads_with_version_3_names() -> None:
+    """Format version 3 renamed /experiment fs, duration, /controller fs and /tune dt,
+    bandwidth, phase_margin*: the typed readers take the version-2 names."""
+    from frfid.fit.api import sample_rate
+    from frfid.measure.store import describe_file, read_controllers, read_experiments
+    from frfid.tune.store import read_tune_records
+
+    with h5py.File(V2) as f:
+        exp = dict(f["experiment"].attrs)
+        ctrl_fs = float(f["controller/joint1"].attrs["fs"])
+        raw = {k: dict(f[f"tune/{k}"].attrs) for k in f["tune"]}
+    assert "fs_hz" not in exp and "bandwidth_hz" not in raw["joint1"]
+    assert read_experiments(V2).fs_hz == exp["fs"] == 400.0
+    assert read_frf(V2).fs_hz == sample_rate(V2) == exp["fs"]
+    assert read_controllers(V2)[0].fs_hz == ctrl_fs
+    info = describe_file(V2)["contents"]["experiment"]
+    assert info["fs_hz"] == exp["fs"] and info["duration_s"] == exp["duration"]
+    assert "fs" not in info and "duration" not in info
+    for name, rec in read_tune_records(V2).items():
+        a = raw[name]
+        assert rec.dt_s == a["dt"] and rec.bandwidth_hz == a["bandwidth"] == 25.0
+        assert rec.phase_margin_deg == a["phase_margin"]
+        assert rec.phase_margin_target_deg == a["phase_margin_target"]
+        assert rec.phase_margin_sampled_deg == a["phase_margin_sampled"]
+        assert not rec.upgraded_from_v1 and not set(rec.extra) & set(a)
+
+
+def test_tuning_a_v2_file_writes_version_3_names_and_keeps_the_rest(tmp_path: Path) -> None:
+    from frfid.measure.store import read_experiments
+    from frfid.tune.store import read_tune_records
+
+    path = Path(shutil.copy(V2, tmp_path / "v2.h5"))
+    before = read_tune_records(path)["joint1"]
+    res = CliRunner().invoke(app, ["tune", str(path), "--bandwidth", "20", "--rate", "400",
+                                   "--joint", "2", "--force"])
+    assert res.exit_code == 0, res.output
+    with h5py.File(path) as f:
+        assert f.attrs["format_version"] == 3
+        new = f["tune/joint2"].attrs
+        assert new["bandwidth_hz"] == 20.0 and "bandwidth" not in new and "dt" not in new
+        assert "fs" in f["experiment"].attrs  # /experiment copied unchanged (raw data)
+    records = read_tune_records(path)
+    assert records["joint2"].bandwidth_hz == 20.0
+    assert records["joint1"].bandwidth_hz == before.bandwidth_hz == 25.0  # a v2 group
+    assert read_experiments(path).fs_hz == 400.0

@@ -67,7 +67,7 @@ def test_a_shaped_record_with_unknown_attrs_round_trips(tmp_path):
     )
     with h5py.File(tmp_path / "t.h5", "w") as f:
         f.attrs["format"] = "frfid"
-        f.attrs["format_version"] = 2
+        f.attrs["format_version"] = 3
         write_record(f.create_group("tune").create_group("joint2"), rec)
         assert "bandwidth" not in f["tune/joint2"].attrs  # None fields are not written
     assert_same_record(read_tune_records(tmp_path / "t.h5")["joint2"], rec)
@@ -77,8 +77,8 @@ def test_a_tune_group_without_its_sample_period_is_a_one_line_error(tmp_path):
     path = make_file(tmp_path / "s.h5")
     write_tunes(path, [tune_joint(p, DesignSpec(4.0)) for p in read_joint_plants(path)])
     with h5py.File(path, "r+") as f:
-        del f["tune/joint2"].attrs["dt"]
-    with pytest.raises(FrfidError, match=r"s\.h5: /tune/joint2: dt: missing \(expected") as e:
+        del f["tune/joint2"].attrs["dt_s"]
+    with pytest.raises(FrfidError, match=r"s\.h5: /tune/joint2: dt_s: missing \(expected") as e:
         read_tune_records(path)
     assert "\n" not in str(e.value)
 

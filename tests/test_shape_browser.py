@@ -197,7 +197,7 @@ def test_shape_page_end_to_end(served):
                            rtol=1e-12)
     num, den = expected.num_den()
     assert np.allclose(t["num"], num) and np.allclose(t["den"], den)
-    assert t["phase_margin"] == pytest.approx(mm.phase_margin_deg, abs=1e-6)
+    assert t["phase_margin_deg"] == pytest.approx(mm.phase_margin_deg, abs=1e-6)
     keep = os.environ.get("FRFID_SHAPE_SHOTS")
     if keep:  # e.g. FRFID_SHAPE_SHOTS=docs to refresh the screenshot in docs/SHAPE.md
         shutil.copy(folder / "02-shaped.png", Path(keep) / "shape.png")

@@ -42,7 +42,7 @@ def test_show_measurement_fit_and_tune(tuned) -> None:
         t = tunes[f"joint{k}"]
         block = out.split(f"    joint{k}: designed on")[1].split("    joint")[0]
         assert f"crossover {t['crossover_hz']:.4g} Hz" in block
-        assert f"phase margin {t['phase_margin']:.1f} deg" in block
+        assert f"phase margin {t['phase_margin_deg']:.1f} deg" in block
         assert f"peak sensitivity Ms {t['peak_sensitivity_db']:.2f} dB" in block
         assert f"modulus margin 1/Ms {t['modulus_margin']:.3f}" in block
         assert "C(z), Tustin at 1000 Hz: num [" in block
@@ -61,7 +61,7 @@ def test_show_json_has_every_group(tuned) -> None:
     tunes = read_tunes(tuned)
     j1 = joints["joint1"]
     assert j1["crossover_hz"] == pytest.approx(3.0, rel=1e-6)
-    assert j1["phase_margin_deg"] == pytest.approx(float(tunes["joint1"]["phase_margin"]))
+    assert j1["phase_margin_deg"] == pytest.approx(float(tunes["joint1"]["phase_margin_deg"]))
     assert j1["discrete"]["num"] == pytest.approx(list(tunes["joint1"]["num_d"]))
     assert j1["discrete"]["rate_hz"] == pytest.approx(1000.0)
     p = tunes["joint1"]["params"]

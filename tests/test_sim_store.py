@@ -45,7 +45,7 @@ def test_round_trip(tmp_path) -> None:
     # NaN is stored as JSON null (strict JSON for MATLAB's jsondecode and others)
     assert back["impedance"].metrics == {**metrics["impedance"], "rms_outside": None}
     with h5py.File(path) as f:
-        assert f.attrs["format"] == "frfid" and f.attrs["format_version"] == 2
+        assert f.attrs["format"] == "frfid" and f.attrs["format_version"] == 3
         assert f.attrs["kind"] == "results" and f.attrs["scenario"] == "demo"
         assert f["impedance/master/pose"].attrs["units"] == "m, m, rad"
         assert f["impedance/contact"].dtype == np.int8

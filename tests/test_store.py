@@ -78,19 +78,19 @@ def _write(path: Path, force: bool = False, record=None, frf=None, **kw) -> Path
     return write_measurement(path, record or _record(), frf or _frf(), force=force, **args)
 
 
-def test_layout_matches_format_version_2(tmp_path):
+def test_layout_matches_format_version_3(tmp_path):
     path = _write(tmp_path / "m.h5")
     rec, frf = _record(), _frf()
     with h5py.File(path, "r") as f:
         assert f.attrs["format"] == "frfid"
-        assert f.attrs["format_version"] == 2
+        assert f.attrs["format_version"] == 3
         assert f.attrs["robot"] == "slave"
         assert "T" in f.attrs["created"]  # ISO 8601
         assert "frfid_version" in f.attrs
         assert f["robot"][()].decode().startswith('name = "slave"')
         g = f["experiment"]
-        assert g.attrs["fs"] == 100.0
-        assert g.attrs["duration"] == pytest.approx(N / 100.0)
+        assert g.attrs["fs_hz"] == 100.0
+        assert g.attrs["duration_s"] == pytest.approx(N / 100.0)
         assert json.loads(g.attrs["excitation"]) == EXCITATION
         for k in range(1, n + 1):
             j = g[f"joint{k}"]
@@ -101,7 +101,7 @@ def test_layout_matches_format_version_2(tmp_path):
             c = f[f"controller/joint{k}"]
             np.testing.assert_array_equal(c["num"][()], [1.0, 2.0 + k - 1])
             np.testing.assert_array_equal(c["den_d"][()], [1.0, -0.5])
-            assert c.attrs["fs"] == 100.0
+            assert c.attrs["fs_hz"] == 100.0
         fr = f["frf"]
         assert fr["freq"].shape == (F,)
         for key in ("H", "H_sens", "S", "PS"):

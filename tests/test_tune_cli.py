@@ -64,10 +64,10 @@ def test_tune_writes_all_joints_with_the_requested_crossover(slave_file):
             g = f[f"tune/joint{k}"]
             for key in ("num", "den", "num_d", "den_d"):
                 assert key in g
-            assert g.attrs["dt"] == pytest.approx(1e-3)
+            assert g.attrs["dt_s"] == pytest.approx(1e-3)
             params = json.loads(g.attrs["params"])
             assert set(params) == {"k", "wz", "wp", "wi", "wlp"}
-            for key in ("bandwidth", "phase_margin", "gain_margins", "modulus_margin",
+            for key in ("bandwidth_hz", "phase_margin_deg", "gain_margins", "modulus_margin",
                         "peak_sensitivity_db",
                         "designed_on"):
                 assert key in g.attrs
@@ -89,7 +89,7 @@ def test_table_output_and_replace_rules(slave_file):
     res = _run(slave_file, "--joint", 2, "--bandwidth", 3, "--force")
     assert res.exit_code == 0 and "replaced /tune/joint2" in res.stdout
     with h5py.File(slave_file, "r") as f:
-        assert f["tune/joint2"].attrs["bandwidth"] == 3.0 and "joint1" not in f["tune"]
+        assert f["tune/joint2"].attrs["bandwidth_hz"] == 3.0 and "joint1" not in f["tune"]
 
 
 def test_out_of_band_bandwidth_is_a_clear_error(slave_file):
@@ -131,7 +131,7 @@ def test_design_on_frf_of_a_file_without_fit(tmp_path):
         assert j["phase_margin_deg"] == pytest.approx(45.0, abs=1.0)
         assert j["stable"] is True
     with h5py.File(path, "r") as f:
-        assert f["tune/joint3"].attrs["dt"] == pytest.approx(2e-3)
+        assert f["tune/joint3"].attrs["dt_s"] == pytest.approx(2e-3)
         assert f["tune/joint3"].attrs["designed_on"] == "frf"
 
 

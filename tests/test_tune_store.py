@@ -94,9 +94,9 @@ def test_write_read_round_trip_keeps_raw_data(tmp_path):
     assert sorted(tunes) == ["joint1", "joint2", "joint3"]
     for r in results:
         t = tunes[r.plant.name]
-        assert t["designed_on"] == "model" and t["dt"] == pytest.approx(1e-3)
+        assert t["designed_on"] == "model" and t["dt_s"] == pytest.approx(1e-3)
         assert t["params"] == pytest.approx(r.design.params.as_dict())
-        assert t["bandwidth"] == 4.0 and t["phase_margin"] == pytest.approx(45.0)
+        assert t["bandwidth_hz"] == 4.0 and t["phase_margin_deg"] == pytest.approx(45.0)
         assert t["peak_sensitivity_db"] == pytest.approx(r.margins.peak_sensitivity_db)
         assert t["modulus_margin"] == pytest.approx(10 ** (-r.margins.peak_sensitivity_db / 20))
         assert t["gain_margins"]["upper_db"] == pytest.approx(r.margins.gain_margin_upper_db)
@@ -117,7 +117,7 @@ def test_existing_tune_needs_force_and_other_joints_are_kept(tmp_path):
     assert _digest(path) == digest
     assert write_tunes(path, again, force=True) == ["joint2"]
     tunes = read_tunes(path)
-    assert tunes["joint2"]["bandwidth"] == 3.0 and tunes["joint1"]["bandwidth"] == 4.0
+    assert tunes["joint2"]["bandwidth_hz"] == 3.0 and tunes["joint1"]["bandwidth_hz"] == 4.0
     assert existing_tunes(path, ["joint1", "joint4"]) == ["joint1"]
 
 

@@ -42,6 +42,7 @@ from frfid.fit.result import FitResult, element_name, named_parameters
 from frfid.fit.weights import line_weights, resolve_weighting
 from frfid.frf import FRF
 from frfid.resolution import resolution_warning
+from frfid.schema import EXPERIMENT, stored_name
 
 _DELAY_GRID = 41
 _CANCEL_RTOL = 0.005
@@ -605,11 +606,16 @@ def _with_resolution_warnings(
 
 
 def sample_rate(path: str | Path) -> float | None:
-    """The sample rate (Hz) recorded in ``/experiment`` attrs ``fs``, or None."""
+    """The sample rate (Hz) recorded in ``/experiment`` attr ``fs_hz`` (``fs`` before
+    format version 3), or None."""
     with open_for_reading(path) as f:
-        if "experiment" not in f or "fs" not in f["experiment"].attrs:
+        if "experiment" not in f:
             return None
-        fs = float(f["experiment"].attrs["fs"])
+        attrs = f["experiment"].attrs
+        name = stored_name(attrs, EXPERIMENT, "fs_hz")
+        if name not in attrs:
+            return None
+        fs = float(attrs[name])
     return fs if np.isfinite(fs) and fs > 0 else None
 
 

@@ -1,13 +1,14 @@
 """The measurement file: write and read ``/robot``, ``/experiment``, ``/controller``, ``/frf``.
 
-The layout is frfid HDF5 format version 2, documented in ``docs/FORMAT.md``:
+The layout is frfid HDF5 format version 3, documented in ``docs/FORMAT.md`` (version 1/2
+names such as ``fs`` are still read, :func:`frfid.schema.stored_name`):
 
 - root attrs ``format``, ``format_version``, ``robot``, ``created``, ``frfid_version``;
 - ``/robot``: the robot description text (TOML) the rig ran (absent for imported records);
-- ``/experiment`` (attrs ``fs`` Hz, ``duration`` s, ``excitation`` JSON) with
+- ``/experiment`` (attrs ``fs_hz``, ``duration_s``, ``excitation`` JSON) with
   ``/experiment/joint<k>/{t, d, u, y}``, k = 1..n the excited joint (1-based);
 - ``/controller/joint<k>/{num, den, num_d, den_d}``: the measurement controller
-  (continuous, descending powers of s) and the discrete form it ran as (attr ``fs``);
+  (continuous, descending powers of s) and the discrete form it ran as (attr ``fs_hz``);
 - ``/frf/{freq, H, H_sens, S, PS, coherence, H_std}`` with the spectral settings as attrs.
 
 Every write goes through :func:`frfid.fileformat.write_new_file`, so it is atomic and an
@@ -184,7 +185,7 @@ def write_measurement(
     force: bool = False,
     float32: bool = False,
 ) -> Path:
-    """Write a measurement file (format version 2) atomically.
+    """Write a measurement file (format version 3) atomically.
 
     Parameters
     ----------
@@ -352,7 +353,7 @@ def _write_controllers(f: h5py.File, controllers: list[ControllerRecord]) -> Non
         if c.num_d is not None and c.den_d is not None:
             j.create_dataset("num_d", data=np.asarray(c.num_d, dtype=float))
             j.create_dataset("den_d", data=np.asarray(c.den_d, dtype=float))
-            j.attrs["fs"] = float(c.fs_hz) if c.fs_hz is not None else np.nan
+            j.attrs["fs_hz"] = float(c.fs_hz) if c.fs_hz is not None else np.nan
 
 
 @dataclass
@@ -439,7 +440,8 @@ def read_experiments(path: str | Path) -> StoredExperiments:
         if "experiment" not in f:
             raise FrfidError(f"{path}: /experiment: missing (this file holds no raw data)")
         g = f["experiment"]
-        names = schema.EXPERIMENT_ATTRS
+        names = {k: schema.stored_name(g.attrs, schema.EXPERIMENT, v)
+                 for k, v in schema.EXPERIMENT_ATTRS.items()}
         if names["fs_hz"] not in g.attrs:
             raise FrfidError(f"{path}: /experiment: attr {names['fs_hz']} missing")
         joints = _joint_groups(g)
@@ -484,7 +486,8 @@ def read_experiments(path: str | Path) -> StoredExperiments:
             excitation=read_json_attr(g, names["excitation"], default={}) or {},
             units=units,
             raw_dtype=_attr_str(g, names["raw_dtype"], "float64"),
-            attrs=_further_attrs(g, set(names.values())),
+            attrs=_further_attrs(g, {*schema.EXPERIMENT_ATTRS.values(),
+                                     *schema.older_names(schema.EXPERIMENT)}),
         )
 
 
@@ -502,13 +505,14 @@ def read_controllers(path: str | Path) -> list[ControllerRecord] | None:
                 if key not in j:
                     raise FrfidError(f"{path}: /controller/joint{k}/{key}: missing")
             has_d = "num_d" in j and "den_d" in j
+            fs = schema.stored_name(j.attrs, schema.CONTROLLER, "fs_hz")
             out.append(
                 ControllerRecord(
                     num=np.asarray(j["num"][()], dtype=float),
                     den=np.asarray(j["den"][()], dtype=float),
                     num_d=np.asarray(j["num_d"][()], dtype=float) if has_d else None,
                     den_d=np.asarray(j["den_d"][()], dtype=float) if has_d else None,
-                    fs_hz=float(j.attrs["fs"]) if "fs" in j.attrs else None,
+                    fs_hz=float(j.attrs[fs]) if fs in j.attrs else None,
                 )
             )
         return out
@@ -607,14 +611,16 @@ def describe_file(path: str | Path) -> dict[str, Any]:
 
 def _describe_experiment(g: h5py.Group) -> dict[str, Any]:
     joints = _joint_groups(g)
+    fs, duration = (schema.stored_name(g.attrs, schema.EXPERIMENT, n)
+                    for n in ("fs_hz", "duration_s"))
     info: dict[str, Any] = {
-        "fs_hz": plain(g.attrs.get("fs")),
-        "duration_s": plain(g.attrs.get("duration")),
+        "fs_hz": plain(g.attrs.get(fs)),
+        "duration_s": plain(g.attrs.get(duration)),
         "joints": joints,
         "excitation": read_json_attr(g, "excitation", default={}),
     }
     for key in g.attrs:
-        if key not in ("fs", "duration", "excitation"):
+        if key not in (fs, duration, "excitation"):
             info[key] = _decoded(g.attrs[key])
     if "input_kind" not in info:  # a version-1 file: say what the fit assumes
         kind, how = read_input_kind(g.file)
@@ -633,8 +639,9 @@ def _describe_controller(g: h5py.Group) -> dict[str, Any]:
     for k in _joint_groups(g):
         j = g[f"joint{k}"]
         entry = {key: j[key][()].tolist() for key in ("num", "den", "num_d", "den_d") if key in j}
-        if "fs" in j.attrs:
-            entry["fs_hz"] = plain(j.attrs["fs"])
+        fs = schema.stored_name(j.attrs, schema.CONTROLLER, "fs_hz")
+        if fs in j.attrs:
+            entry["fs_hz"] = plain(j.attrs[fs])
         out[f"joint{k}"] = entry
     return out
 

@@ -1,6 +1,6 @@
 """The results file of ``frfid simulate``: ``results/<scenario>.h5`` (docs/FORMAT.md).
 
-Layout (frfid HDF5 format version 2, section "results file"):
+Layout (frfid HDF5 format version 3, section "results file"):
 
 - root attrs as every frfid file (``format``, ``format_version``, ``robot``, ``created``,
   ``frfid_version``) with ``robot = "<master>+<slave>"``, plus ``kind = "results"``,

@@ -1,4 +1,4 @@
-"""The ``/tune`` group of an frfid file (format version 2, docs/FORMAT.md section /tune).
+"""The ``/tune`` group of an frfid file (format version 3, docs/FORMAT.md section /tune).
 
 Reading: per joint k (1-based), the fitted model ``/fit/joint<k>/{num, den}`` (with its
 ``band`` and any ``delay_s``) and the diagonal FRF element ``/frf/H[k-1, k-1]`` on the
@@ -8,14 +8,14 @@ beyond the excited band an FRF is noise, and margins read there would be fiction
 Writing: ``/tune/joint<k>`` with datasets ``num``, ``den`` (continuous, descending
 powers of s, s in rad/s), ``num_d``, ``den_d`` (Tustin, descending powers of z) and
 ``sos`` (the same C(z) as second-order sections, rows [b0, b1, b2, 1, a1, a2]) and
-attrs ``dt`` (s), ``sos_prewarp_hz``, ``params`` (JSON: k in N m/rad; wz, wp, wi, wlp in rad/s),
-``bandwidth`` (requested crossover, Hz), ``crossover_hz``, ``phase_margin`` (deg),
-``phase_margin_target`` (deg), ``gain_margins`` (JSON), ``peak_sensitivity_db`` (peak
-|S| = Ms, dB), ``modulus_margin`` (1/Ms, linear), ``closed_loop_bandwidth_hz``,
-``designed_on``, ``feasible``, ``settings`` (JSON), ``margins`` (JSON: on the model
-and on the FRF), ``warnings`` (JSON), ``step`` (JSON: closed-loop step metrics on
-the model, continuous and sampled, :mod:`frfid.tune.step`; null without a model; absent
-in older files), ``created``, ``frfid_version``, ``chain`` (JSON
+attrs ``dt_s``, ``sos_prewarp_hz``, ``params`` (JSON: k in N m/rad; wz, wp, wi, wlp in rad/s),
+``bandwidth_hz`` (requested crossover), ``crossover_hz``, ``phase_margin_deg``,
+``phase_margin_target_deg``, ``phase_margin_sampled_deg``, ``gain_margins`` (JSON),
+``peak_sensitivity_db`` (peak |S| = Ms, dB), ``modulus_margin`` (1/Ms, linear),
+``closed_loop_bandwidth_hz``, ``designed_on``, ``feasible``, ``settings`` (JSON),
+``margins`` (JSON: on the model and on the FRF), ``warnings`` (JSON), ``step`` (JSON:
+closed-loop step metrics on the model, continuous and sampled, :mod:`frfid.tune.step`;
+null without a model; absent in older files), ``created``, ``frfid_version``, ``chain`` (JSON
 of :meth:`frfid.tune.chain.Chain.to_dict`: the controller as an ordered chain of
 elements, frequencies in Hz; ``num``/``den`` are its expansion) and ``origin``
 (``"designed"`` by ``frfid tune``, ``"shaped"`` by hand). Files written before the chain
@@ -27,8 +27,10 @@ with ``force``; other joints' groups are kept.
 
 Format version 1 stored the peak of |S| in dB under ``modulus_margin`` (and
 ``modulus_margin_db`` in the ``margins`` JSON); :func:`read_tunes` recognises such a
-group (it has no ``peak_sensitivity_db``) and returns it with the version-2 names and
-meanings, so callers never see the old convention.
+group (it has no ``peak_sensitivity_db``) and returns it with today's meanings, so
+callers never see the old convention. Format version 3 renamed ``dt``, ``bandwidth``,
+``phase_margin``, ``phase_margin_target``, ``phase_margin_sampled`` (the unit suffix);
+the older names are still read (:func:`frfid.schema.stored_name`).
 """
 
 from __future__ import annotations
@@ -377,8 +379,8 @@ _POLYS = ("num", "den", "num_d", "den_d")
 _POLY_UNITS = {
     "num": "descending powers of s, s in rad/s; rad -> N m",
     "den": "descending powers of s, s in rad/s",
-    "num_d": "descending powers of z, dt in attr dt",
-    "den_d": "descending powers of z, dt in attr dt",
+    "num_d": "descending powers of z, dt in attr dt_s",
+    "den_d": "descending powers of z, dt in attr dt_s",
 }
 _SOS_UNITS = ("second-order sections [b0, b1, b2, 1, a1, a2] (scipy layout), "
               "Tustin at 1/dt prewarped at attr sos_prewarp_hz")
@@ -433,7 +435,8 @@ def _float_or_none(g: h5py.Group, key: str, where: str) -> float | None:
 
 
 def _read_record(g: h5py.Group, name: str, where: str) -> TuneRecord:
-    names = schema.TUNE_ATTRS
+    names = {fld: schema.stored_name(g.attrs, schema.TUNE, attr)
+             for fld, attr in schema.TUNE_ATTRS.items()}
     discrete = [k for k in _POLYS[2:] if k in g] + [names["dt_s"]] * (names["dt_s"] in g.attrs)
     missing = [k for k in _POLYS[:2] if k not in g] + [
         k for k in (*_POLYS[2:], names["dt_s"]) if discrete and k not in discrete]
@@ -462,7 +465,8 @@ def _read_record(g: h5py.Group, name: str, where: str) -> TuneRecord:
                 "closed_loop_bandwidth_hz"):
         values[fld] = float("nan") if values[fld] is None else values[fld]
     sos = np.atleast_2d(np.asarray(g["sos"][()], dtype=float)) if "sos" in g else None
-    known = {*names.values(), "params_units", "chain"}
+    known = {*schema.TUNE_ATTRS.values(), *schema.older_names(schema.TUNE), "params_units",
+             "chain"}
     extra = {k: (attr_text(v) if isinstance(v, bytes) else v)
              for k, v in g.attrs.items() if k not in known}
     return TuneRecord(name=name, **polys, chain=_read_chain(g, values["params"], where),
