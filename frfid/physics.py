@@ -10,8 +10,10 @@ Friction acts where it is generated, at the joint whose motion it opposes, after
 coupling: its power -coulomb_i tanh(qdot_i / v_f) qdot_i is never positive, whatever M
 (docs/ROBOTS.md). Subtracting it before the coupling, M (u - f_c(qdot)), would let
 joint j's friction push joint i through M_ij, and for a non-diagonal M that can feed
-energy in. Both numba kernels (:mod:`frfid.measure.rig`, :mod:`frfid.simulate.plant`)
-compile this function in; it is plain Python (numba is imported by the callers only).
+energy in. The rig's numba kernel (:mod:`frfid.measure.rig`) compiles this function in;
+the simulator's (:mod:`frfid.simulate.plant`) computes the same w_i as
+``sum_j M_ij u_j - friction_torque(...)`` (the friction once per state, its tanh from one
+exp, within 2.3e-16 of libm's). Plain Python (numba is imported by the callers only).
 """
 
 from __future__ import annotations
@@ -72,18 +74,21 @@ def joint_torque(M: np.ndarray, u: np.ndarray, coulomb: np.ndarray, vf: float, q
 
 
 def friction_torque(coulomb: np.ndarray, vf: float, qdot: float, i: int) -> float:
-    """Joint i's Coulomb friction coulomb_i tanh(qdot / v_f), N m (0 without friction).
+    """Joint i's Coulomb friction coulomb_i tanh(qdot / v_f), N m (0 without friction):
+    the simulator's (:mod:`frfid.simulate.plant`), which evaluates it once per state.
 
-    The friction term of :func:`joint_torque`, by the same operations:
-    ``sum_j M[i, j] u[j] - friction_torque(coulomb, vf, qdot, i)`` is
-    ``joint_torque(M, u, coulomb, vf, qdot, i)`` to the last bit (x - (-c) is x + c in
-    IEEE arithmetic, x - 0.0 is x). The simulator evaluates it once per state and the
-    torque part once per torque (:mod:`frfid.simulate.plant`).
+    tanh from one ``exp``: tanh|z| = (1 - e^(-2|z|)) / (1 + e^(-2|z|)), odd, in [0, 1]
+    (so the friction never feeds energy in), within 2.3e-16 of libm's tanh everywhere
+    (absolute; a friction error of a few 1e-18 N m here) at a third of its cost (libm's tanh
+    is an expm1 and a division: a fifth of the simulator's time before). The rig keeps
+    :func:`joint_torque` with libm's tanh (its measurements are unchanged).
 
     Examples
     --------
     >>> float(friction_torque(np.array([0.3, 0.0]), 0.01, 1.0, 0))
     0.3
+    >>> abs(friction_torque(np.array([2.0]), 0.01, 0.004, 0) - 2.0 * math.tanh(0.4)) < 1e-15
+    True
     """
     c = coulomb[i]
     if c > 0.0:
@@ -92,5 +97,7 @@ def friction_torque(coulomb: np.ndarray, vf: float, qdot: float, i: int) -> floa
             return c
         if z < -TANH_SATURATES:
             return -c
-        return c * math.tanh(z)
+        t = math.exp(-2.0 * abs(z))
+        th = (1.0 - t) / (1.0 + t)
+        return c * th if z >= 0.0 else -c * th
     return 0.0

@@ -7,9 +7,17 @@ import numpy as np
 import pytest
 
 from frfid.measure import rig
-from frfid.physics import joint_torque
+from frfid.physics import TANH_SATURATES, friction_torque, joint_torque
 from frfid.robots import load_robot
-from frfid.simulate.plant import ENV_SIZE, ENV_SURFACE_Y, RS_SIZE, plant_arrays, rk3_step
+from frfid.simulate.plant import (
+    ENV_SIZE,
+    ENV_SURFACE_Y,
+    RS_SIZE,
+    companion_form,
+    joint_state_space,
+    plant_arrays,
+    rk3_step,
+)
 
 FS = 1000.0
 N = 100  # 0.1 s: every joint keeps moving (friction saturated at +-coulomb)
@@ -27,6 +35,32 @@ def test_joint_torque_by_hand():
     assert joint_torque(M, u, c, 1e-3, -1.0, 0) == pytest.approx(0.6 + 0.1, rel=1e-15)
     assert joint_torque(M, u, c, 1e-3, 1.0, 2) == 1.0
 
+
+
+def test_simulator_friction_is_coulomb_tanh_to_round_off():
+    """The simulator's friction (tanh from one exp) against numpy's tanh: within 2.3e-16
+    of the Coulomb level over the whole unsaturated range and at the saturation, odd,
+    never above the level (so never feeding energy in), 0 without friction."""
+    c = np.array([0.005, 0.0])
+    z = np.concatenate([np.linspace(-25.0, 25.0, 20001), np.geomspace(1e-12, 1.0, 300)])
+    got = np.array([friction_torque(c, 1e-3, 1e-3 * v, 0) for v in z])
+    # 2.3e-16 for the tanh, plus the rounding of the products
+    assert np.max(np.abs(got - c[0] * np.tanh(z))) <= 4e-16 * c[0]
+    assert np.all(np.abs(got) <= c[0]) and np.all(np.sign(got) == np.sign(z))
+    assert friction_torque(c, 1e-3, 1e-3 * (TANH_SATURATES + 1.0), 0) == c[0]
+    assert friction_torque(c, 1e-3, -1e-3 * 0.7, 0) == -friction_torque(c, 1e-3, 1e-3 * 0.7, 0)
+    assert friction_torque(c, 1e-3, 0.5, 1) == 0.0
+
+
+def test_companion_form_detects_tf2ss_realisations():
+    """scipy's tf2ss gives rows 1.. of A the shift and B = e_0 (the plant's fast A x path);
+    a similarity-transformed realisation is not in that form."""
+    A, B, _ = joint_state_space([2.0, 50.0], [0.01, 0.2, 30.0, 1.0, 0.0])
+    assert companion_form(A[None], B[None])
+    T = np.eye(4) + 0.1 * np.ones((4, 4))
+    assert not companion_form((np.linalg.solve(T, A) @ T)[None], np.linalg.solve(T, B)[None])
+    pa = plant_arrays(load_robot("slave"), kind="true")
+    assert companion_form(pa.A, pa.B)
 
 def _moving_start(pa, v0):
     """Plant states at angle 0 with joint velocities v0 (rad/s)."""

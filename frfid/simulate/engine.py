@@ -71,6 +71,7 @@ its delayed two-port form) act on the torques the received data produce
 from __future__ import annotations
 
 import math
+import pickle
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -879,6 +880,43 @@ def _prepare_trajectory(key, scenario, rate_hz, kin_m, kin_s):
     return traj, q_op, qs0
 
 
+# The run's set-up that depends on the robots, models and scenario only (plant arrays,
+# filter coefficients, sensor noise): the two environments of a scenario and every
+# repeated run share it. Keyed by the pickled inputs (equal bytes: equal values, so a hit
+# is never wrong; a miss only costs the computation); the values are read, never written,
+# by the kernel (what it writes, the filter states, is copied per run).
+_SETUP_CACHE: dict = {}
+_SETUP_CACHE_SIZE = 16
+
+
+def _setup_cached(key: tuple, make: Callable[[], Any]) -> Any:
+    full_key = pickle.dumps(key, protocol=pickle.HIGHEST_PROTOCOL)
+    hit = _SETUP_CACHE.get(full_key)
+    if hit is None:
+        hit = make()
+        if len(_SETUP_CACHE) >= _SETUP_CACHE_SIZE:
+            _SETUP_CACHE.clear()
+        _SETUP_CACHE[full_key] = hit
+    return hit
+
+
+def _plant_arrays_cached(robot: Robot, fit, kind: str) -> PlantArrays:  # noqa: ANN001
+    """:func:`frfid.simulate.plant.plant_arrays`, shared by runs with the same inputs
+    (``fit`` matters only to the fitted plant)."""
+    return _setup_cached(("plant", robot, kind, fit if kind == "fitted" else None),
+                         lambda: plant_arrays(robot, fit, kind))
+
+
+def _sensor_noise(seed: int, n: int, std_master: np.ndarray,
+                  std_slave: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Each robot's sensor noise (n, 3), rad: master drawn first from the seeded stream."""
+    def make() -> tuple[np.ndarray, np.ndarray]:
+        rng = np.random.default_rng(seed)
+        return rng.standard_normal((n, 3)) * std_master, rng.standard_normal((n, 3)) * std_slave
+
+    return _setup_cached(("noise", int(seed), int(n), std_master, std_slave), make)
+
+
 def _stored_controllers(models: Models, dt: float) -> list | None:
     """The stored discrete slave controllers when they were made for this rate, else None
     (then the continuous ones are discretised, Tustin prewarped as ``frfid tune`` does)."""
@@ -964,7 +1002,11 @@ def _environment_settings(scenario: Scenario, environment: str, dt: float) -> Lo
 
 def _controller_arrays(scenario: Scenario, environment: str, models: Models, dt: float,
                        q0_master: np.ndarray) -> ControllerArrays:
-    _, b, a, z = _build_filters(scenario, environment, models, dt, q0_master)
+    key = ("filters", scenario.gains[environment], scenario.internal_model, models, dt,
+           q0_master)
+    _, b, a, z0 = _setup_cached(
+        key, lambda: _build_filters(scenario, environment, models, dt, q0_master))
+    z = z0.copy()  # the kernel's filter states (in/out)
     g = scenario.gains[environment]
     pid = np.array([
         [p.kp[0], p.ki[0], p.kd[0], p.derivative_filter_s, p.feedforward]
@@ -1039,11 +1081,9 @@ def _prepare_run(scenario: Scenario, master: Robot, slave: Robot, models: Models
     if duration_s is not None:
         n = min(n, int(round(duration_s * rate_hz)) + 1)
     q_op = q_op_all[:n]
-    pm = plant_arrays(master, models.master_fit, plant)
-    ps = plant_arrays(slave, models.slave_fit, plant)
-    rng = np.random.default_rng(seed)
-    noise_m = rng.standard_normal((n, 3)) * pm.noise_std
-    noise_s = rng.standard_normal((n, 3)) * ps.noise_std
+    pm = _plant_arrays_cached(master, models.master_fit, plant)
+    ps = _plant_arrays_cached(slave, models.slave_fit, plant)
+    noise_m, noise_s = _sensor_noise(seed, n, pm.noise_std, ps.noise_std)
     return _Run(
         settings=_environment_settings(scenario, environment, dt),
         master=pm,

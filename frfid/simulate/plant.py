@@ -4,7 +4,8 @@ Robot equations (report eq. 3.1) with the environment force mapped by J_c^T::
 
     q = diag(H_i(s)) (M u - f_c(qdot) + M J_c(q)^T F)
 
-(the joint torque M u - f_c(qdot) is :func:`frfid.physics.joint_torque`, the rig's too)
+(the joint torque M u - f_c(qdot) as :func:`frfid.physics.joint_torque`, the rig's, with
+the friction :func:`frfid.physics.friction_torque` evaluated once per state)
 ``H_i`` per joint from the robot file (``plant="true"``: K/(s(tau s+1)) times the flexible
 mode, coupling M, Coulomb friction f_c = coulomb tanh(qdot / v_f)) or from the fitted
 models (``plant="fitted"``: the fitted second-order models, M = I, no friction, as the report
