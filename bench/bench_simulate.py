@@ -16,9 +16,12 @@ Prints, measured in this run:
   frfid: the speed ratio printed is a lower bound of the like-for-like ratio.
 - the pure-numpy (no numba) path of the engine on a 2 s slice, to show what the
   compiled kernel buys;
+- both environments in two processes started at once (no GIL) against the same
+  processes one after the other: how far two threads could scale on this machine;
 - the previous versions: the same scenario and models (the robot files' second-order
   parts) run by frfid at the commits ``--previous REV[,REV...]`` (default 99348de, the
-  commit issue 15 measured, and 456bbe2, main before this session's kernel work),
+  commit issue 15 measured, 456bbe2, main before stop 20's kernel work, and 03d55d6,
+  main before stop 21's),
   extracted with ``git archive`` into a temporary folder and run in a subprocess beside
   the current code, per environment, interleaved; wall time and the thread's CPU time
   (which the machine's load changes much less: the rows "simulate CPU/env vs REV").
@@ -51,8 +54,10 @@ from frfid.simulate.inputs import read_stored_inputs
 RATE_HZ = 1000.0
 TARGET_RATIO = 1000.0  # issue 15: per environment on one core (2x that on two threads)
 PREVIOUS = "99348de"
-# main before issue 15's kernel work of this session (c10b's kernel): the second baseline
+# main before issue 15's kernel work of stop 20 (c10b's kernel): the second baseline
 SESSION_START = "456bbe2"
+# main before stop 21's (sim15b's): the third
+STOP_START = "03d55d6"
 REPO = Path(__file__).resolve().parent.parent
 # one timing of the report scenario per environment, robot-file models, best of ROUNDS:
 # wall time and the thread's CPU time (the latter barely depends on the machine's load)
@@ -74,6 +79,21 @@ for env in ("impedance", "holonomic"):
     out[env] = wall
     out[env + "_cpu"] = cpu
 print(json.dumps(out))
+"""
+# one environment's full run started at a given wall-clock time (argv: env, start time),
+# for two processes at once: the two-thread figure without the GIL
+AT_ONCE = """
+import json, sys, time
+from frfid.robots import load_robot
+from frfid.simulate import load_scenario, models_from_robots, run_scenario
+m, s = load_robot("master"), load_robot("slave")
+sc, models = load_scenario("report"), models_from_robots(m, s)
+run_scenario(sc, m, s, models, sys.argv[1], duration_s=0.05)
+while time.time() < float(sys.argv[2]):
+    time.sleep(0.001)
+t0 = time.time()
+run_scenario(sc, m, s, models, sys.argv[1])
+print(json.dumps([t0, time.time()]))
 """
 
 
@@ -141,6 +161,23 @@ def _timed(pythonpath: Path | None, rounds: int) -> dict[str, float]:
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
+def two_processes(delay_s: float = 6.0) -> tuple[float, float]:
+    """Wall time (s) of both environments run by two processes at once (started at the same
+    wall-clock time after their imports and compile), and of the two one after the other
+    (each process alone): what two cores give without the GIL."""
+    def run(envs: tuple[str, ...]) -> float:
+        start = time.time() + delay_s
+        procs = [subprocess.Popen([sys.executable, "-P", "-c", AT_ONCE, env, str(start)],
+                                  cwd=REPO, stdout=subprocess.PIPE, text=True)
+                 for env in envs]
+        spans = [json.loads(p.communicate()[0].strip().splitlines()[-1]) for p in procs]
+        return max(b for _, b in spans) - min(a for a, _ in spans)
+
+    both = min(run(("impedance", "holonomic")) for _ in range(2))
+    alone = sum(min(run((env,)) for _ in range(2)) for env in ("impedance", "holonomic"))
+    return both, alone
+
+
 def previous_version(revs: list[str], rounds: int = 3) -> tuple[dict, dict[str, dict]]:
     """Best wall and CPU time per environment (keys ``env`` and ``env_cpu``, s) of the
     current code and of frfid at each of ``revs``, each in its own process, alternated
@@ -163,7 +200,7 @@ def previous_version(revs: list[str], rounds: int = 3) -> tuple[dict, dict[str, 
 def main(argv: list[str] | None = None) -> list[dict]:
     argv = sys.argv[1:] if argv is None else argv
     revs = next((a.split("=", 1)[1] for a in argv if a.startswith("--previous=")),
-                f"{PREVIOUS},{SESSION_START}").split(",")
+                f"{PREVIOUS},{SESSION_START},{STOP_START}").split(",")
     rev = revs[0]
     master, slave, models, source = _inputs()
     scenario = load_scenario("report")
@@ -197,7 +234,12 @@ def main(argv: list[str] | None = None) -> list[dict]:
     verdict = "meets" if ratio >= 2 * TARGET_RATIO else "MISSES"
     print(f"frfid both environments in parallel threads (as frfid simulate runs them): "
           f"{w_par:.3f} s: {ratio:.0f}x real time ({verdict} the {2 * TARGET_RATIO:g}x target; "
-          f"results identical to the sequential runs: {same})")
+          f"results identical to the sequential runs: {same}); {total / w_par:.2f}x the "
+          "sequential runs (2 would be both cores)")
+    both, alone = two_processes()
+    print(f"frfid both environments in two processes at once (no GIL): {both:.3f} s, "
+          f"{2 * duration / both:.0f}x real time; one after the other {alone:.3f} s: "
+          f"{alone / both:.2f}x (what the machine's two cores give)")
 
     imp = runs["impedance"]
     base_wall, base_rms = slave_loop_baseline(slave, models, imp.master_pose, imp.t)
