@@ -60,7 +60,9 @@ module.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import Any
 
@@ -68,6 +70,7 @@ import numpy as np
 from scipy import fft as sp_fft
 
 from frfid.errors import FrfidError, named_in
+from frfid.measure.welch import fft_workers
 
 __all__ = [
     "ADAPTIVE_HALF_WIDTHS",
@@ -365,8 +368,9 @@ def _fit_blocks(d, z, settings: LocalSettings, line_range, label: str):
 
 
 def _spectra(d, z, settings: LocalSettings, line_range, label: str):
-    """D (n_exp, K), Z (n_exp, C, K) (DFT / sqrt(N) up to the last line below Nyquist,
-    ``top``), the lines to estimate and the window mean of |D|^2 (n_exp, K)."""
+    """D (n_exp, K), Z (n_exp, C, K) (DFT / sqrt(N), K = N // 2 + 1 lines; ``top`` the
+    last line below Nyquist), the lines to estimate and the window mean of |D|^2 (n_exp,
+    K; valid up to ``top - n``)."""
     where = f"{label}: " if label else ""
     d = np.asarray(d, dtype=float)
     z = np.asarray(z, dtype=float)
@@ -380,9 +384,10 @@ def _spectra(d, z, settings: LocalSettings, line_range, label: str):
             f" {top} lines, {settings.method.upper()} with half-width {n} needs at least"
             f" {2 * n + 1} lines besides DC and Nyquist ({2 * (2 * n + 2) + 1} samples)"
         )
-    scale = 1.0 / np.sqrt(n_samples)
-    D = sp_fft.rfft(d, axis=-1, workers=-1)[:, : top + 1] * scale  # (n_exp, K)
-    Z = sp_fft.rfft(z, axis=-1, workers=-1)[..., : top + 1] * scale  # (n_exp, C, K)
+    # X(k) / sqrt(N) (norm="ortho"), every line up to Nyquist (contiguous; the windows
+    # never pass line ``top``)
+    D = sp_fft.rfft(d, axis=-1, workers=-1, norm="ortho")  # (n_exp, K)
+    Z = sp_fft.rfft(z, axis=-1, workers=-1, norm="ortho")  # (n_exp, C, K)
     p_d = _window_mean(np.abs(D) ** 2, n)  # (n_exp, K), valid for lo_all..hi_all
     if line_range is None:
         lines = np.arange(lo_all, hi_all + 1)
@@ -457,9 +462,19 @@ def _lpm_candidates(D, Z, k0: int, k1: int, top: int, settings: LocalSettings):
     Q (J, C, C, E, L), power_d (J, E, L), available (J, L) (the window is complete).
 
     The compiled kernel (:mod:`frfid.measure.local_kernel`) does all candidates in one
-    pass per line; without numba the vectorised :func:`_lpm_block` runs per candidate."""
+    pass per line (:func:`_kernel_candidates`, re-laid out here); without numba the
+    vectorised :func:`_lpm_block` runs per candidate."""
     from frfid.jitcache import numba_enabled
 
+    if numba_enabled():
+        G, T, QP, S2, PD, AV = _kernel_candidates(D, Z, k0, k1, top, settings)
+        C = G.shape[-1]
+        iu, ju = np.triu_indices(C)
+        Q = np.empty(QP.shape[:3] + (C, C), complex)  # (J, E, L, C, C)
+        Q[..., iu, ju] = QP
+        Q[..., ju, iu] = np.conj(QP)
+        return (np.moveaxis(G, 2, 3), np.moveaxis(T, 2, 3), np.moveaxis(Q, (1, 2), (3, 4)),
+                np.moveaxis(S2, 2, 3), PD, AV.astype(bool))
     ns = settings.half_widths()
     n_exp, C = Z.shape[:2]
     L = k1 - k0 + 1
@@ -470,13 +485,6 @@ def _lpm_candidates(D, Z, k0: int, k1: int, top: int, settings: LocalSettings):
     S2 = np.zeros((J, n_exp, C, L))
     PD = np.zeros((J, n_exp, L))
     AV = np.zeros((J, L), np.uint8)
-    if numba_enabled():
-        from frfid.measure.local_kernel import lpm_kernel
-
-        lpm_kernel()(np.ascontiguousarray(D), np.ascontiguousarray(Z), int(k0), int(k1),
-                     int(top), np.asarray(ns, np.int64), int(settings.degree), G, T, Q, S2,
-                     PD, AV)
-        return G, T, Q, S2, PD, AV.astype(bool)
     for j, n in enumerate(ns):
         a, b = max(k0, n + 1), min(k1, top - n)
         if b < a:
@@ -488,6 +496,49 @@ def _lpm_candidates(D, Z, k0: int, k1: int, top: int, settings: LocalSettings):
         PD[j, :, sl] = _window_mean(np.abs(D) ** 2, n)[:, a : b + 1]
         AV[j, sl] = 1
     return G, T, Q, S2, PD, AV.astype(bool)
+
+
+def _kernel_candidates(D, Z, k0: int, k1: int, top: int, settings: LocalSettings, pool=None):
+    """The compiled kernel's fits of lines k0..k1, in its line-major layout: G, T, sigma2
+    (J, E, L, C), the packed covariance QP (J, E, L, C (C + 1) / 2), power_d (J, E, L),
+    available (J, L) uint8; the lines split among the threads of ``pool`` (see
+    :func:`_in_threads`) if given."""
+    from frfid.measure.local_kernel import lpm_kernel
+
+    ns = settings.half_widths()
+    n_exp, C = Z.shape[:2]
+    L = k1 - k0 + 1
+    J = len(ns)
+    G = np.zeros((J, n_exp, L, C), complex)
+    T = np.zeros_like(G)
+    QP = np.zeros((J, n_exp, L, C * (C + 1) // 2), complex)
+    S2 = np.zeros((J, n_exp, L, C))
+    PD = np.zeros((J, n_exp, L))
+    AV = np.zeros((J, L), np.uint8)
+    D, Z, ns = np.ascontiguousarray(D), np.ascontiguousarray(Z), np.asarray(ns, np.int64)
+
+    kernel = lpm_kernel()  # compiled here, before any thread calls it
+
+    def lines(a: int, b: int) -> None:
+        kernel(D, Z, k0, k1, top, ns, int(settings.degree), G, T, QP, S2, PD, AV, a, b)
+
+    _in_threads(lines, k0, k1 + 1, pool)
+    return G, T, QP, S2, PD, AV
+
+
+def _in_threads(task, lo: int, hi: int, pool: tuple | None) -> None:
+    """``task(a, b)`` on contiguous pieces ``a .. b`` (inclusive) of ``lo .. hi - 1``, one
+    per thread of ``pool`` = (ThreadPoolExecutor, threads) (the kernels release the GIL),
+    or at once without a pool."""
+    if pool is None or hi - lo < 2:
+        task(lo, hi - 1)
+        return
+    executor, threads = pool
+    cuts = np.linspace(lo, hi, threads + 1).round().astype(int)
+    jobs = [executor.submit(task, int(a), int(b) - 1)
+            for a, b in zip(cuts[:-1], cuts[1:], strict=True) if b > a]
+    for job in jobs:
+        job.result()
 
 
 def _neighbour_mean(x: np.ndarray, available: np.ndarray, half: int) -> np.ndarray:
@@ -801,17 +852,26 @@ def _lpm_closed_loop(d, z, settings: LocalSettings, line_range, label: str, n_in
     coh, var = np.zeros(PS.shape), np.zeros(PS.shape)
     nsel = np.zeros((n_exp, F), np.int64)
     ns = np.asarray(settings.half_widths(), np.int64)
+    assemble_lines = select_kernel()
     out0 = 0
-    for k0, k1, keep in _blocks(lines):
-        G, T, Q, S2, PD, AV = _lpm_candidates(D, Z, k0, k1, top, settings)
-        singular = select_kernel()(G, T, Q, S2, PD, AV.view(np.uint8), ns,
-                                   (keep - k0).astype(np.int64), ADAPTIVE_KAPPA**2,
-                                   NOISE_SMOOTH_LINES, n_in, out0, S, PS, coh, H, var,
-                                   t_u, t_y, nsel)
-        if singular:  # the numpy assembly raises the estimator's one-line error
-            _closed_loop_block(
-                (keep, *_select(G, T, Q, S2, PD, AV, ns)), n_in, n_out)
-        out0 += keep.size
+    threads = min(fft_workers(), max(1, lines.size // 1024))
+    with ThreadPoolExecutor(threads) if threads > 1 else contextlib.nullcontext() as ex:
+        pool = (ex, threads) if threads > 1 else None
+        for k0, k1, keep in _blocks(lines):
+            fits = _kernel_candidates(D, Z, k0, k1, top, settings, pool)
+            sel = (keep - k0).astype(np.int64)
+            singular = []
+
+            def assemble(a: int, b: int, fits=fits, sel=sel, out0=out0, flags=singular) -> None:
+                flags.append(assemble_lines(
+                    *fits, ns, sel, ADAPTIVE_KAPPA**2, NOISE_SMOOTH_LINES, n_in, out0, a,
+                    b + 1, S, PS, coh, H, var, t_u, t_y, nsel))
+
+            _in_threads(assemble, 0, sel.size, pool)
+            if any(singular):  # the numpy assembly raises the estimator's one-line error
+                fits = _lpm_candidates(D, Z, k0, k1, top, settings)
+                _closed_loop_block((keep, *_select(*fits, ns)), n_in, n_out)
+            out0 += keep.size
     return lines, S, PS, coh, H, var, t_u, t_y, nsel
 
 

@@ -30,12 +30,15 @@ from frfid.jitcache import compiled
 __all__ = ["lpm_kernel", "select_kernel"]
 
 
-def _lpm_lines(D, Z, k0, k1, top, ns, R, G, T, Q, S2, PD, AV):  # pragma: no cover
-    """LPM fits of lines k0..k1 for every half-width in ns (ascending).
+def _lpm_lines(D, Z, k0, k1, top, ns, R, G, T, QP, S2, PD, AV, a0, a1):  # pragma: no cover
+    """LPM fits of lines a0..a1 (within the block k0..k1; the outputs' line index is
+    ``k - k0``) for every half-width in ns (ascending).
 
     D (E, K) complex, Z (E, C, K) complex (K = top + 1 lines, DC .. last below Nyquist);
-    outputs, candidate-first: G, T, S2 (J, E, C, L), Q (J, C, C, E, L), PD (J, E, L),
-    AV (J, L) uint8 (1: the window of that half-width is complete at that line).
+    outputs, candidate-first and line-major (written in order): G, T, S2 (J, E, L, C),
+    QP (J, E, L, C (C + 1) / 2) the covariance ``E[dG_c dG_c2^*]`` for c <= c2 (row-major
+    upper triangle), PD (J, E, L), AV (J, L) uint8 (1: the window of that half-width is
+    complete at that line).
 
     Window sums: per candidate, the sums of ``x_i (i - o)^t`` over the window (x = |D|^2,
     D^*, D^* Z_c, Z_c; t <= 2R) about an origin o, which slide from line to line (one
@@ -51,7 +54,6 @@ def _lpm_lines(D, Z, k0, k1, top, ns, R, G, T, Q, S2, PD, AV):  # pragma: no cov
     p = 2 * m
     nm = 2 * R + 1
     n_cand = ns.shape[0]
-    n_lines = k1 - k0 + 1
     binom = np.zeros((nm, nm))
     for s in range(nm):
         binom[s, 0] = 1.0
@@ -93,7 +95,7 @@ def _lpm_lines(D, Z, k0, k1, top, ns, R, G, T, Q, S2, PD, AV):  # pragma: no cov
     w_d = np.zeros((n_cand, nm), np.complex128)
     w_dz = np.zeros((n_cand, n_ch, m), np.complex128)
     w_z = np.zeros((n_cand, n_ch, m), np.complex128)
-    s_zz = np.zeros((n_cand, n_ch, n_ch), np.complex128)
+    s_zz = np.zeros((n_cand, n_ch * (n_ch + 1) // 2), np.complex128)
     origin = np.zeros(n_cand, np.int64)
     valid = np.zeros(n_cand, np.uint8)
     u_dd = np.zeros(nm)
@@ -107,9 +109,37 @@ def _lpm_lines(D, Z, k0, k1, top, ns, R, G, T, Q, S2, PD, AV):  # pragma: no cov
     bd = np.zeros(m, np.complex128)
     g = np.zeros(m, np.complex128)
     Y = np.zeros((n_ch, p), np.complex128)
+    w_inv = np.zeros(m, np.complex128)  # column 0 of the Schur complement's inverse
+    hh = np.zeros(m, np.complex128)
+    uu = np.zeros(m, np.complex128)
+    rg = np.zeros(m, np.complex128)
+    # per-line products shared by the candidates: |D|^2, D^*, D^* Z_c, Z_c, Z_c^* Z_c2
+    n_pair = n_ch * (n_ch + 1) // 2
+    pair = np.zeros((n_ch, n_ch), np.int64)
+    q = 0
+    for c in range(n_ch):
+        for c2 in range(c, n_ch):
+            pair[c, c2] = q
+            q += 1
+    lo_i = max(a0 - ns[n_cand - 1] - 1, 0)
+    hi_i = min(a1 + ns[n_cand - 1], top)
+    X = np.zeros((hi_i - lo_i + 1, 2 + 2 * n_ch + n_pair), np.complex128)
     for e in range(n_exp):
+        for i in range(lo_i, hi_i + 1):
+            row = i - lo_i
+            d = D[e, i]
+            dc = d.conjugate()
+            X[row, 0] = d.real * d.real + d.imag * d.imag
+            X[row, 1] = dc
+            for c in range(n_ch):
+                z = Z[e, c, i]
+                X[row, 2 + c] = dc * z
+                X[row, 2 + n_ch + c] = z
+                zc = z.conjugate()
+                for c2 in range(c, n_ch):
+                    X[row, 2 + 2 * n_ch + pair[c, c2]] = zc * Z[e, c2, i]
         valid[:] = 0
-        for li in range(n_lines):
+        for li in range(a0 - k0, a1 - k0 + 1):
             k = k0 + li
             for j in range(n_cand):
                 n = ns[j]
@@ -119,20 +149,20 @@ def _lpm_lines(D, Z, k0, k1, top, ns, R, G, T, Q, S2, PD, AV):  # pragma: no cov
                     break  # this and every wider window are incomplete here
                 hop = (n + 1) // 2  # the origin stays within +-hop of the line
                 if valid[j] == 1 and k <= origin[j] + hop:
-                    _add_line(D, Z, e, k + n, k + n - origin[j], 1.0, j, R, w_dd, w_d,
-                              w_dz, w_z, s_zz)
-                    _add_line(D, Z, e, k - n - 1, k - n - 1 - origin[j], -1.0, j, R, w_dd,
+                    _add_line(X, k + n - lo_i, k + n - origin[j], 1.0, j, R, n_ch, w_dd,
                               w_d, w_dz, w_z, s_zz)
+                    _add_line(X, k - n - 1 - lo_i, k - n - 1 - origin[j], -1.0, j, R, n_ch,
+                              w_dd, w_d, w_dz, w_z, s_zz)
                 else:
                     origin[j] = k + hop
                     w_dd[j, :] = 0.0
                     w_d[j, :] = 0.0
                     w_dz[j, :, :] = 0.0
                     w_z[j, :, :] = 0.0
-                    s_zz[j, :, :] = 0.0
+                    s_zz[j, :] = 0.0
                     for i in range(k - n, k + n + 1):
-                        _add_line(D, Z, e, i, i - origin[j], 1.0, j, R, w_dd, w_d, w_dz,
-                                  w_z, s_zz)
+                        _add_line(X, i - lo_i, i - origin[j], 1.0, j, R, n_ch, w_dd, w_d,
+                                  w_dz, w_z, s_zz)
                     valid[j] = 1
                 # moments about the line: sum x (i - k)^s = sum_t C(s,t) (o-k)^(s-t) W_t
                 delta = float(origin[j] - k)
@@ -188,15 +218,16 @@ def _lpm_lines(D, Z, k0, k1, top, ns, R, G, T, Q, S2, PD, AV):  # pragma: no cov
                         for b in range(a):
                             acc_c -= l22[c, b] * l22[a, b].conjugate()
                         l22[c, a] = acc_c * inv_d[a]
-                # [A^-1]_00 of the G block: |L22^-1 e_0|^2
-                factor = 0.0
+                # w = Sm^-1 e_0 (its first entry: [A^-1]_00 of the G block) and
+                # u = Sm^-1 h, h = L21 L11^-T e_0: G(k) = w^H r_G and
+                # T(k) = e_0^T L11^-T y_T - u^H r_G for each channel's r_G
                 for a in range(m):
-                    acc_c = (1.0 + 0j) if a == 0 else 0j
-                    for b in range(a):
-                        acc_c -= l22[a, b] * g[b]
-                    g[a] = acc_c * inv_d[a]
-                    factor += g[a].real ** 2 + g[a].imag ** 2
-                factor *= inv_rms2
+                    hh[a] = 0j
+                    for b in range(m):
+                        hh[a] += l21[a, b] * li11[j, b, 0]
+                _schur_solve(l22, inv_d, 1.0 + 0j, w_inv, g, m, True)
+                _schur_solve(l22, inv_d, 0j, uu, hh, m, False)
+                factor = w_inv[0].real * inv_rms2
                 for c in range(n_ch):
                     for s in range(m):
                         acc_c = 0j
@@ -211,67 +242,71 @@ def _lpm_lines(D, Z, k0, k1, top, ns, R, G, T, Q, S2, PD, AV):  # pragma: no cov
                         for b in range(a + 1):
                             acc_c += li11[j, a, b] * bz[b]
                         Y[c, a] = acc_c
-                    for a in range(m):  # y_G = L22^-1 (b_d - L21 y_T)
+                    g0 = 0j
+                    t0 = 0j
+                    for a in range(m):  # r_G = b_d - L21 y_T, y_G = L22^-1 r_G
                         acc_c = bd[a]
                         for b in range(m):
                             acc_c -= l21[a, b] * Y[c, b]
+                        rg[a] = acc_c
+                        g0 += w_inv[a].conjugate() * acc_c
+                        t0 += li11[j, a, 0] * Y[c, a] - uu[a].conjugate() * acc_c
                         for b in range(a):
                             acc_c -= l22[a, b] * Y[c, m + b]
                         Y[c, m + a] = acc_c * inv_d[a]
-                    for a in range(m - 1, -1, -1):  # G coefficients: L22^H g = y_G
-                        acc_c = Y[c, m + a]
-                        for b in range(a + 1, m):
-                            acc_c -= l22[b, a].conjugate() * g[b]
-                        g[a] = acc_c * inv_d[a]
-                    t0 = 0j  # T(k) = e_0^T L11^-T (y_T - L21^H g)
-                    for a in range(m):
-                        acc_c = Y[c, a]
-                        for b in range(m):
-                            acc_c -= l21[b, a].conjugate() * g[b]
-                        t0 += li11[j, a, 0] * acc_c
-                    G[j, e, c, li] = g[0] * inv_rms
-                    T[j, e, c, li] = t0
+                    G[j, e, li, c] = g0 * inv_rms
+                    T[j, e, li, c] = t0
                 inv_dof = 1.0 / (w - p)
                 for c in range(n_ch):
                     for c2 in range(c, n_ch):
-                        acc_c = s_zz[j, c, c2]  # minus b^H A^-1 b = y^H y
+                        acc_c = s_zz[j, pair[c, c2]]  # minus b^H A^-1 b = y^H y
                         for s in range(p):
                             acc_c -= Y[c, s].conjugate() * Y[c2, s]
                         sig = acc_c.conjugate() * inv_dof  # E[V_c V_c2^*]
-                        Q[j, c, c2, e, li] = sig * factor
-                        Q[j, c2, c, e, li] = sig.conjugate() * factor
+                        QP[j, e, li, pair[c, c2]] = sig * factor
                         if c2 == c:
-                            S2[j, e, c, li] = max(sig.real, 0.0)
+                            S2[j, e, li, c] = max(sig.real, 0.0)
                 PD[j, e, li] = u_dd[0] * (1.0 / w)
                 AV[j, li] = 1
 
 
-def _add_line(D, Z, e, i, x, sign, j, R, w_dd, w_d, w_dz, w_z, s_zz):  # pragma: no cover
-    """Add (sign 1) or remove (-1) line i, at offset x from the origin, to candidate j's
-    window sums."""
-    d = D[e, i]
-    dc = d.conjugate()
+def _add_line(X, row, x, sign, j, R, n_ch, w_dd, w_d, w_dz, w_z, s_zz):  # pragma: no cover
+    """Add (sign 1) or remove (-1) the line of X's row (its products, see _lpm_lines), at
+    offset x from the origin, to candidate j's window sums."""
     m = R + 1
-    nm = 2 * R + 1
-    a2 = sign * (d.real * d.real + d.imag * d.imag)
-    dcs = sign * dc
-    pw = 1.0
-    for t in range(nm):
+    pw = sign
+    a2 = X[row, 0].real
+    dc = X[row, 1]
+    for t in range(2 * R + 1):
         w_dd[j, t] += a2 * pw
-        w_d[j, t] += dcs * pw
+        w_d[j, t] += dc * pw
         pw *= x
-    n_ch = Z.shape[1]
     for c in range(n_ch):
-        z = sign * Z[e, c, i]
-        dz = dc * z
-        pw = 1.0
+        dz = X[row, 2 + c]
+        z = X[row, 2 + n_ch + c]
+        pw = sign
         for t in range(m):
             w_dz[j, c, t] += dz * pw
             w_z[j, c, t] += z * pw
             pw *= x
-        zc = Z[e, c, i].conjugate()
-        for c2 in range(c, n_ch):
-            s_zz[j, c, c2] += zc * (sign * Z[e, c2, i])
+    base = 2 + 2 * n_ch
+    for q in range(s_zz.shape[1]):
+        s_zz[j, q] += sign * X[row, base + q]
+
+
+def _schur_solve(l22, inv_d, e0, out, rhs, m, unit):  # pragma: no cover
+    """out = (L22 L22^H)^-1 b, b = e_0 * e0 (unit) or rhs, by forward and back
+    substitution with the zero-pivot rule of the Cholesky factor (inv_d 0: unknown 0)."""
+    for a in range(m):
+        acc = (e0 if a == 0 else 0j) if unit else rhs[a]
+        for b in range(a):
+            acc -= l22[a, b] * out[b]
+        out[a] = acc * inv_d[a]
+    for a in range(m - 1, -1, -1):
+        acc = out[a]
+        for b in range(a + 1, m):
+            acc -= l22[b, a].conjugate() * out[b]
+        out[a] = acc * inv_d[a]
 
 
 _JIT: dict[str, Callable] = {}
@@ -280,26 +315,33 @@ _JIT: dict[str, Callable] = {}
 def lpm_kernel() -> Callable:
     """The compiled :func:`_lpm_lines` (compiled on first use, cached on disk)."""
     if "lpm" not in _JIT:
-        _JIT["lpm"] = compiled(_lpm_lines, helpers=("_add_line",),
+        _JIT["lpm"] = compiled(_lpm_lines, helpers=("_add_line", "_schur_solve"),
                                fastmath={"contract"})
     return _JIT["lpm"]
 
 
-def _select_closed_loop(G, T, Q, S2, PD, AV, ns, sel, kappa2, half, n_in, out0,
+def _select_closed_loop(G, T, QP, S2, PD, AV, ns, sel, kappa2, half, n_in, out0, o0, o1,
                         S, PS, COH, H, VAR, TU, TY, NSEL):  # pragma: no cover
     """Lepski's choice per experiment and line, then the closed-loop FRF of the lines
     ``sel`` of one block (as ``local._select`` then ``local._closed_loop_block``).
 
     Inputs are :func:`_lpm_lines`' outputs (J candidates, E = n_in experiments, C
     channels, L lines of the block); the outputs S, TU (n_in, n_in, F), PS, COH, H, VAR,
-    TY (n_out, n_in, F) and NSEL (E, F) are written at columns ``out0 .. out0 + sel.size
-    - 1``. Returns 1 where some S was singular on a kept line (else 0).
+    TY (n_out, n_in, F) and NSEL (E, F) of the kept lines ``sel[o0:o1]`` are written at
+    columns ``out0 + o``. Returns 1 where some S was singular on one of them (else 0).
     """
-    n_cand, n_exp, n_ch, n_lines = G.shape
+    n_cand, n_exp, n_lines, n_ch = G.shape
     n_out = n_ch - n_in
+    pair = np.zeros((n_ch, n_ch), np.int64)  # QP's column of (c, c2), either order
+    q = 0
+    for c in range(n_ch):
+        for c2 in range(c, n_ch):
+            pair[c, c2] = q
+            pair[c2, c] = q
+            q += 1
     # the noise variance averaged over the available lines within +-half (this block),
     # summed in the order of local._neighbour_mean's cumulative sums
-    var = np.zeros((n_cand, n_exp, n_ch, n_lines))
+    var = np.zeros((n_cand, n_exp, n_lines, n_ch))
     csum = np.zeros(n_lines + 1)
     cnum = np.zeros(n_lines + 1)
     for j in range(n_cand):
@@ -308,14 +350,14 @@ def _select_closed_loop(G, T, Q, S2, PD, AV, ns, sel, kappa2, half, n_in, out0,
         for e in range(n_exp):
             for c in range(n_ch):
                 for i in range(n_lines):
-                    csum[i + 1] = csum[i] + S2[j, e, c, i] * (1.0 if AV[j, i] else 0.0)
+                    csum[i + 1] = csum[i] + S2[j, e, i, c] * (1.0 if AV[j, i] else 0.0)
                 for i in range(n_lines):
                     lo = max(i - half, 0)
                     hi = min(i + half + 1, n_lines)
                     mean = (csum[hi] - csum[lo]) / max(cnum[hi] - cnum[lo], 1.0)
-                    s2 = S2[j, e, c, i]
-                    v = Q[j, c, c, e, i].real
-                    var[j, e, c, i] = (v / s2 if s2 > 0 else 0.0) * mean
+                    s2 = S2[j, e, i, c]
+                    v = QP[j, e, i, pair[c, c]].real
+                    var[j, e, i, c] = (v / s2 if s2 > 0 else 0.0) * mean
     chosen = np.zeros(n_exp, np.int64)
     sm = np.zeros((n_in, n_in), np.complex128)
     inv = np.zeros((n_in, n_in), np.complex128)
@@ -323,7 +365,7 @@ def _select_closed_loop(G, T, Q, S2, PD, AV, ns, sel, kappa2, half, n_in, out0,
     quad = np.zeros((n_exp, n_out))
     w = np.zeros(n_ch, np.complex128)
     singular = 0
-    for o in range(sel.shape[0]):
+    for o in range(o0, o1):
         li = sel[o]
         col = out0 + o
         for e in range(n_exp):
@@ -335,9 +377,11 @@ def _select_closed_loop(G, T, Q, S2, PD, AV, ns, sel, kappa2, half, n_in, out0,
                         if not ok:
                             break
                         for c in range(n_ch):
-                            gj = G[j, e, c, li]
-                            diff = abs(G[i, e, c, li] - gj) ** 2
-                            if not diff <= kappa2 * var[j, e, c, li] + 1e-24 * abs(gj) ** 2:
+                            gj = G[j, e, li, c]
+                            dg = G[i, e, li, c] - gj
+                            diff = dg.real * dg.real + dg.imag * dg.imag
+                            g2 = gj.real * gj.real + gj.imag * gj.imag
+                            if not diff <= kappa2 * var[j, e, li, c] + 1e-24 * g2:
                                 ok = False
                                 break
                     if not ok:
@@ -347,7 +391,7 @@ def _select_closed_loop(G, T, Q, S2, PD, AV, ns, sel, kappa2, half, n_in, out0,
             NSEL[e, col] = ns[pick]
         for a in range(n_in):
             for e in range(n_exp):
-                sm[a, e] = G[chosen[e], e, a, li]
+                sm[a, e] = G[chosen[e], e, li, a]
         if _invert_small(sm, inv) == 0:
             singular = 1
             continue
@@ -355,7 +399,7 @@ def _select_closed_loop(G, T, Q, S2, PD, AV, ns, sel, kappa2, half, n_in, out0,
             for b in range(n_in):
                 acc = 0j
                 for a in range(n_in):
-                    acc += G[chosen[a], a, n_in + i, li] * inv[a, b]
+                    acc += G[chosen[a], a, li, n_in + i] * inv[a, b]
                 h[i, b] = acc
         for e in range(n_exp):
             j = chosen[e]
@@ -371,20 +415,23 @@ def _select_closed_loop(G, T, Q, S2, PD, AV, ns, sel, kappa2, half, n_in, out0,
                         continue
                     for c2 in range(n_ch):
                         if w[c2] != 0:
-                            acc += (w[c] * w[c2].conjugate() * Q[j, c, c2, e, li]).real
+                            qv = QP[j, e, li, pair[c, c2]]
+                            if c2 < c:
+                                qv = qv.conjugate()
+                            acc += (w[c] * w[c2].conjugate() * qv).real
                 quad[e, i] = max(acc, 0.0)
-                g = G[j, e, n_in + i, li]
+                g = G[j, e, li, n_in + i]
                 explained = (g.real * g.real + g.imag * g.imag) * pd
-                tot = explained + S2[j, e, n_in + i, li]
+                tot = explained + S2[j, e, li, n_in + i]
                 cval = explained / tot if tot > 0 else 0.0
                 if not cval >= 0.0:  # NaN
                     cval = 0.0
                 COH[i, e, col] = min(max(cval, 0.0), 1.0)
                 PS[i, e, col] = g
-                TY[i, e, col] = T[j, e, n_in + i, li]
+                TY[i, e, col] = T[j, e, li, n_in + i]
             for a in range(n_in):
-                S[a, e, col] = G[j, e, a, li]
-                TU[a, e, col] = T[j, e, a, li]
+                S[a, e, col] = G[j, e, li, a]
+                TU[a, e, col] = T[j, e, li, a]
         for i in range(n_out):
             for b in range(n_in):
                 H[i, b, col] = h[i, b]
