@@ -25,7 +25,8 @@ estimator, on the same data unless said otherwise), against the rig's exact samp
    Welch, (a) on the excitation band 0.1-200 Hz (what ``frfid measure --estimator lpm``
    estimates: 19,990 lines) and (b) on every line up to Nyquist (199,991). Target 2x.
 
-Set ``FRFID_BENCH_QUICK=1`` for a smaller run (10 seeds in 3, a 400 s BLA reference).
+Set ``FRFID_BENCH_QUICK=1`` for a smaller run (10 seeds in 3, a 400 s BLA reference);
+``--rows=4`` runs the speed row alone.
 """
 
 from __future__ import annotations
@@ -45,6 +46,7 @@ from frfid.measure import (
     sampled_true_frf,
     simulate_rig,
 )
+from frfid.measure.welch import fft_workers
 from frfid.robots import load_robot
 
 FS = 4000.0
@@ -207,7 +209,8 @@ def bench_speed() -> None:
     t_all = best_of(lambda: estimate_frf(d, u, y, FS, method="lpm"), 1)
     t_four = best_of(lambda: estimate_frf(d, u, y, FS, method="lpm", local=four), 1)
     print("4. speed, 3 x 7 channels x 400k samples (best of 2; LPM default: half-width")
-    print("   chosen per line among 4..64, the compiled kernel fits all five windows):")
+    print("   chosen per line among 4..64, the compiled kernel fits all five windows; LPM's")
+    print(f"   kernels and Welch's FFTs on {fft_workers()} threads, FRFID_FFT_WORKERS):")
     print(f"   welch (8191 lines): {t_w:.2f} s")
     for label, t in (("lpm 0.1-200 Hz (19,990 lines)", t_band),
                      ("lpm every line (199,991 lines)", t_all),
@@ -216,11 +219,21 @@ def bench_speed() -> None:
               f" ({'OK' if t <= 2 * t_w else 'ABOVE 2x'})")
 
 
-def main() -> None:
-    bench_modes()
-    bench_length()
-    bench_calibration()
-    bench_speed()
+ROWS = {"1": bench_modes, "2": bench_length, "3": bench_calibration, "4": bench_speed}
+
+
+def main(argv: list[str] | None = None) -> None:
+    """Every row, or those of ``--rows=4`` / ``--rows=1,3`` (``python bench/run.py local
+    --rows=4``: the speed row alone, ~1 min)."""
+    wanted = list(ROWS)
+    for arg in argv or ():
+        if arg.startswith("--rows="):
+            wanted = [r.strip() for r in arg.removeprefix("--rows=").split(",") if r.strip()]
+    unknown = [r for r in wanted if r not in ROWS]
+    if unknown:
+        raise SystemExit(f"bench_local: --rows: expected some of 1,2,3,4, got {unknown}")
+    for row in wanted:
+        ROWS[row]()
 
 
 if __name__ == "__main__":
