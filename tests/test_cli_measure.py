@@ -232,12 +232,18 @@ def test_neither_or_both_sources(tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["rec.csv"]
 
 
-def test_existing_file_refused_and_unchanged(tmp_path, slave_h5):
+def test_existing_file_refused_and_unchanged(tmp_path, slave_h5, monkeypatch):
+    import frfid.progress
+
     out = tmp_path / "s.h5"
     out.write_bytes(slave_h5.read_bytes())
     before = out.read_bytes()
+    kernels_asked: list[str] = []
+    monkeypatch.setattr(frfid.progress, "compile_notice", kernels_asked.append)
     _assert_user_error(_run("measure", "--robot", "slave", *QUICK, "--out", out),
                        f"{out}: exists; use --force")
+    assert kernels_asked == []  # refused before the rig kernel is loaded (about 1 s)
+    monkeypatch.undo()
     assert out.read_bytes() == before
     res = _run("measure", "--robot", "slave", *QUICK, "--out", out, "--force", "--json")
     assert res.exit_code == 0 and read_experiments(out).fs_hz == 1000.0

@@ -375,6 +375,8 @@ def _run_rig(
         phases=o.phases, shaping=o.shaping, transient_periods=o.transient_periods,
         line_step=o.line_step,
     )
+    out = path if path is not None else defaults.DATA_DIR / f"{robot.name}.h5"
+    _check_target(out, o.force)  # before the kernel is loaded (about 1 s) for nothing
     if message is not None:
         from frfid.progress import compile_notice
 
@@ -383,7 +385,7 @@ def _run_rig(
             message(notice)
     return measure_robot_to_file(
         robot, spec,
-        out=path if path is not None else defaults.DATA_DIR / f"{robot.name}.h5",
+        out=out,
         fs_hz=o.fs_hz if o.fs_hz is not None else defaults.FS_HZ,
         duration_s=o.duration_s, seed=o.seed, spectral=spectral, force=o.force,
         progress=progress, float32=o.float32, local=local, bla=bla,
