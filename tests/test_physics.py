@@ -16,6 +16,8 @@ from frfid.simulate.plant import (
     companion_form,
     joint_state_space,
     plant_arrays,
+    pose_cached,
+    pose_scalar,
     rk3_step,
 )
 
@@ -61,6 +63,23 @@ def test_companion_form_detects_tf2ss_realisations():
     assert not companion_form((np.linalg.solve(T, A) @ T)[None], np.linalg.solve(T, B)[None])
     pa = plant_arrays(load_robot("slave"), kind="true")
     assert companion_form(pa.A, pa.B)
+
+
+@pytest.mark.parametrize("name", ["master", "slave"])
+def test_cached_pose_is_the_forward_kinematics(name):
+    """The loop's pose from the sin/cos reference cache (angle addition with Taylor series
+    below 1e-3 rad, libm above) against the plain forward kinematics along a random walk
+    with small and large steps: equal to round-off."""
+    pa = plant_arrays(load_robot(name), kind="true")
+    rng = np.random.default_rng(3)
+    steps = rng.standard_normal((400, 3)) * np.where(rng.random((400, 1)) < 0.8, 2e-4, 0.05)
+    q = np.array([0.3, 1.2, -0.4]) + np.cumsum(steps, axis=0)
+    trig = np.zeros((3, 3))
+    trig[0] = 1e9
+    for qk in q:
+        got = pose_cached(pa.kin_model, pa.kin_params, qk[0], qk[1], qk[2], trig)
+        want = pose_scalar(pa.kin_model, pa.kin_params, qk[0], qk[1], qk[2])
+        np.testing.assert_allclose(got, want, rtol=0, atol=2e-15)
 
 def _moving_start(pa, v0):
     """Plant states at angle 0 with joint velocities v0 (rad/s)."""

@@ -36,6 +36,7 @@ __all__ = [
     "TRIG_ANGLES",
     "forward",
     "forward_scalar",
+    "forward_trig",
     "height_scalar",
     "inverse",
     "inverse_scalar",
@@ -201,6 +202,15 @@ def forward_scalar(t1, t2, t3, l1, l2, x0=0.0, y0=0.0):  # noqa: ANN001, ANN201
     y = l1 * np.sin(t2) + l2 * np.sin(t3) + y0
     return x, y, t1
 
+
+
+def forward_trig(sn2, cs2, sn3, cs3, t1, l1, l2, x0, y0):  # noqa: ANN001, ANN201
+    """:func:`forward_scalar` from the sines and cosines of t2 and t3 (t1 the base angle,
+    rad): (x m, y m, phi rad). Its own copy of the two sums: numba compiles each scalar
+    function of this module on its own."""
+    x = l1 * cs2 + l2 * cs3 + x0
+    y = l1 * sn2 + l2 * sn3 + y0
+    return x, y, t1
 
 def inverse_scalar(x, y, phi, l1, l2, x0, y0, elbow):  # noqa: ANN001, ANN201
     """Inverse kinematics of a pose (m, m, rad): returns (t1, t2, t3, ok), rad.

@@ -39,6 +39,7 @@ __all__ = [
     "TRIG_ANGLES",
     "forward",
     "forward_scalar",
+    "forward_trig",
     "height_scalar",
     "inverse",
     "inverse_scalar",
@@ -255,6 +256,15 @@ def forward_scalar(t1, t2, t3, l1, l2, l3, x0=0.0, y0=0.0):  # noqa: ANN001, ANN
     y = l1 * np.cos(a1) + l2 * np.cos(a2) + l3 * np.cos(a3) + y0
     return x, y, a3
 
+
+
+def forward_trig(sn1, cs1, sn2, cs2, sn3, cs3, a3, l1, l2, l3, x0, y0):  # noqa: ANN001, ANN201
+    """:func:`forward_scalar` from the sines and cosines of the angles of
+    :func:`trig_angles` (a3 the last of them, rad): (x m, y m, phi rad). Its own copy of
+    the two sums: numba compiles each scalar function of this module on its own."""
+    x = l1 * sn1 + l2 * sn2 + l3 * sn3 + x0
+    y = l1 * cs1 + l2 * cs2 + l3 * cs3 + y0
+    return x, y, a3
 
 def inverse_scalar(x, y, phi, l1, l2, l3, x0, y0, elbow):  # noqa: ANN001, ANN201
     """Inverse kinematics of a pose (m, m, rad): returns (t1, t2, t3, ok), rad.

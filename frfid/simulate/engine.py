@@ -114,10 +114,10 @@ from frfid.simulate.plant import (
     W_SIZE,
     PlantArrays,
     companion_form,
-    contact_height,
+    contact_height_cached,
     inverse_scalar,
     plant_arrays,
-    pose_scalar,
+    pose_cached,
     rest_state,
     rk3_step,
 )
@@ -390,6 +390,10 @@ class Scratch(NamedTuple):
         The loop's 3-vectors (rows ``V_*``): encoder angles, J_c, torques, velocities.
     m2s, s2m : ndarray, shape (2, M2S_SIZE) and (2, S2M_SIZE)
         The packets at the communication points: row 0 sent, row 1 received.
+    trig : ndarray, shape (4, 3, 3)
+        The sin/cos reference caches (:func:`frfid.simulate.plant.pose_cached`) of the
+        kinematics of the measured angles (master, slave) and of the recorded true
+        angles (master, slave).
     """
 
     stages_m: np.ndarray
@@ -398,12 +402,13 @@ class Scratch(NamedTuple):
     vec: np.ndarray
     m2s: np.ndarray
     s2m: np.ndarray
+    trig: np.ndarray
 
 
 def _scratch(nx_master: int, nx_slave: int) -> Scratch:
     return Scratch(np.zeros((4, 3, nx_master)), np.zeros((4, 3, nx_slave)),
                    np.zeros((2, W_SIZE, 3)), np.zeros((V_SIZE, 3)), np.zeros((2, M2S_SIZE)),
-                   np.zeros((2, S2M_SIZE)))
+                   np.zeros((2, S2M_SIZE)), np.zeros((4, 3, 3)))
 
 
 class Outputs(NamedTuple):
@@ -691,6 +696,10 @@ def _kernel(k_start, k_stop, settings, master, slave, ctrl, signals, state, out,
     work_s = work[1]
     work_m[4] = 1e9  # no valid reference angle yet
     work_s[4] = 1e9
+    trig = scratch.trig
+    trig_qm, trig_qs, trig_xm, trig_xs = trig[0], trig[1], trig[2], trig[3]
+    for j in range(4):
+        trig[j, 0] = 1e9
     work_m[W_FLAGS, W_COMPANION] = 1.0 if companion_form(mA, mB) else 0.0
     work_s[W_FLAGS, W_COMPANION] = 1.0 if companion_form(sA, sB) else 0.0
     qm, qs, zero3, jcm, jcs = vec[V_QM], vec[V_QS], vec[V_ZERO], vec[V_JCM], vec[V_JCS]
@@ -708,21 +717,21 @@ def _kernel(k_start, k_stop, settings, master, slave, ctrl, signals, state, out,
         # record the true state at t_k
         _true_angles(xm, mC, out_qm, k)
         _true_angles(xs, sC, out_qs, k)
-        out_pm[k, 0], out_pm[k, 1], out_pm[k, 2] = pose_scalar(
-            mmodel, mp, out_qm[k, 0], out_qm[k, 1], out_qm[k, 2])
-        out_ps[k, 0], out_ps[k, 1], out_ps[k, 2] = pose_scalar(
-            smodel, sp, out_qs[k, 0], out_qs[k, 1], out_qs[k, 2])
+        out_pm[k, 0], out_pm[k, 1], out_pm[k, 2] = pose_cached(
+            mmodel, mp, out_qm[k, 0], out_qm[k, 1], out_qm[k, 2], trig_xm)
+        out_ps[k, 0], out_ps[k, 1], out_ps[k, 2] = pose_cached(
+            smodel, sp, out_qs[k, 0], out_qs[k, 1], out_qs[k, 2], trig_xs)
         out_fm[k] = fm
         out_fs[k] = fs
         out_contact[k] = (1 if am != 0 else 0) + (2 if as_ != 0 else 0)
         # sensors
         _measure(xm, mC, mquant, mnoise, k, qm)
         _measure(xs, sC, squant, snoise, k, qs)
-        contact_height(mmodel, mp, qm, zero3, jcm)
-        contact_height(smodel, sp, qs, zero3, jcs)
+        contact_height_cached(mmodel, mp, qm, zero3, jcm, trig_qm)
+        contact_height_cached(smodel, sp, qs, zero3, jcs, trig_qs)
         # communication points: M2S (master -> slave) and S2M (slave -> master)
-        m2s_sent[M2S_X], m2s_sent[M2S_Y], m2s_sent[M2S_PHI] = pose_scalar(
-            mmodel, mp, qm[0], qm[1], qm[2])
+        m2s_sent[M2S_X], m2s_sent[M2S_Y], m2s_sent[M2S_PHI] = pose_cached(
+            mmodel, mp, qm[0], qm[1], qm[2], trig_qm)
         m2s_sent[M2S_F] = fm
         s2m_sent[S2M_F] = fs
         if wave_on:

@@ -52,9 +52,11 @@ __all__ = [
     "PlantArrays",
     "companion_form",
     "contact_height",
+    "contact_height_cached",
     "inverse_scalar",
     "joint_state_space",
     "plant_arrays",
+    "pose_cached",
     "pose_scalar",
     "rest_state",
     "robot_rates",
@@ -276,9 +278,11 @@ _serial_fk = maybe_jit(_serial3r.forward_scalar, inline=True)
 _serial_ik = maybe_jit(_serial3r.inverse_scalar, inline=True)
 _serial_angles = maybe_jit(_serial3r.trig_angles, inline=True)
 _serial_height = maybe_jit(_serial3r.height_scalar, inline=True)
+_serial_fk_trig = maybe_jit(_serial3r.forward_trig, inline=True)
 _parallel_fk = maybe_jit(_parallel3.forward_scalar, inline=True)
 _parallel_ik = maybe_jit(_parallel3.inverse_scalar, inline=True)
 _parallel_height = maybe_jit(_parallel3.height_scalar, inline=True)
+_parallel_fk_trig = maybe_jit(_parallel3.forward_trig, inline=True)
 _friction_torque = maybe_jit(friction_torque, inline=True)
 
 
@@ -364,6 +368,22 @@ def contact_height_cached(model, p, q, qd, jc, trig):
     sn3, cs3 = _sincos(q[2], trig, 2)
     return _height(model, p, 0.0, 1.0, sn2, cs2, sn3, cs3, qd, jc)
 
+
+
+@maybe_jit(inline=True)
+def pose_cached(model, p, q0, q1, q2, trig):
+    """:func:`pose_scalar` with sin/cos from the reference cache ``trig`` (3, 3), as
+    :func:`contact_height_cached` (the same cache for the same angles: the sines and
+    cosines are computed once)."""
+    if model == KIN_SERIAL3R:
+        a1, a2, a3 = _serial_angles(q0, q1, q2)
+        sn1, cs1 = _sincos(a1, trig, 0)
+        sn2, cs2 = _sincos(a2, trig, 1)
+        sn3, cs3 = _sincos(a3, trig, 2)
+        return _serial_fk_trig(sn1, cs1, sn2, cs2, sn3, cs3, a3, p[0], p[1], p[2], p[3], p[4])
+    sn2, cs2 = _sincos(q1, trig, 1)
+    sn3, cs3 = _sincos(q2, trig, 2)
+    return _parallel_fk_trig(sn2, cs2, sn3, cs3, q0, p[0], p[1], p[2], p[3])
 
 # The state orders of frfid's joint models: 2 (rigid joint) and 4 (one flexible mode).
 # robot_rates and rk3_step run their bodies with these as constants, which the compiler
