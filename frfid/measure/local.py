@@ -367,10 +367,11 @@ def _fit_blocks(d, z, settings: LocalSettings, line_range, label: str):
         yield keep, G[..., sel], T[..., sel], Q[..., sel], sigma2[..., sel], pd, nsel
 
 
-def _spectra(d, z, settings: LocalSettings, line_range, label: str):
+def _spectra(d, z, settings: LocalSettings, line_range, label: str, axis: int = -1):
     """D (n_exp, K), Z (n_exp, C, K) (DFT / sqrt(N), K = N // 2 + 1 lines; ``top`` the
     last line below Nyquist), the lines to estimate and the window mean of |D|^2 (n_exp,
-    K; valid up to ``top - n``)."""
+    K; valid up to ``top - n``). ``axis``: z's time axis (1: z (n_exp, N, C) gives Z
+    (n_exp, K, C))."""
     where = f"{label}: " if label else ""
     d = np.asarray(d, dtype=float)
     z = np.asarray(z, dtype=float)
@@ -387,7 +388,7 @@ def _spectra(d, z, settings: LocalSettings, line_range, label: str):
     # X(k) / sqrt(N) (norm="ortho"), every line up to Nyquist (contiguous; the windows
     # never pass line ``top``)
     D = sp_fft.rfft(d, axis=-1, workers=-1, norm="ortho")  # (n_exp, K)
-    Z = sp_fft.rfft(z, axis=-1, workers=-1, norm="ortho")  # (n_exp, C, K)
+    Z = sp_fft.rfft(z, axis=axis, workers=-1, norm="ortho")  # (n_exp, C, K)
     p_d = _window_mean(np.abs(D) ** 2, n)  # (n_exp, K), valid for lo_all..hi_all
     if line_range is None:
         lines = np.arange(lo_all, hi_all + 1)
@@ -467,7 +468,8 @@ def _lpm_candidates(D, Z, k0: int, k1: int, top: int, settings: LocalSettings):
     from frfid.jitcache import numba_enabled
 
     if numba_enabled():
-        G, T, QP, S2, PD, AV = _kernel_candidates(D, Z, k0, k1, top, settings)
+        Zt = np.ascontiguousarray(Z.transpose(0, 2, 1))  # the kernel's (E, K, C)
+        G, T, QP, S2, PD, AV = _kernel_candidates(D, Zt, k0, k1, top, settings)
         C = G.shape[-1]
         iu, ju = np.triu_indices(C)
         Q = np.empty(QP.shape[:3] + (C, C), complex)  # (J, E, L, C, C)
@@ -499,14 +501,14 @@ def _lpm_candidates(D, Z, k0: int, k1: int, top: int, settings: LocalSettings):
 
 
 def _kernel_candidates(D, Z, k0: int, k1: int, top: int, settings: LocalSettings, pool=None):
-    """The compiled kernel's fits of lines k0..k1, in its line-major layout: G, T, sigma2
-    (J, E, L, C), the packed covariance QP (J, E, L, C (C + 1) / 2), power_d (J, E, L),
-    available (J, L) uint8; the lines split among the threads of ``pool`` (see
-    :func:`_in_threads`) if given."""
+    """The compiled kernel's fits of lines k0..k1 from D (E, K) and Z (E, K, C), in its
+    line-major layout: G, T, sigma2 (J, E, L, C), the packed covariance QP (J, E, L,
+    C (C + 1) / 2), power_d (J, E, L), available (J, L) uint8; the lines split among the
+    threads of ``pool`` (see :func:`_in_threads`) if given."""
     from frfid.measure.local_kernel import lpm_kernel
 
     ns = settings.half_widths()
-    n_exp, C = Z.shape[:2]
+    n_exp, C = Z.shape[0], Z.shape[2]
     L = k1 - k0 + 1
     J = len(ns)
     G = np.zeros((J, n_exp, L, C), complex)
@@ -808,16 +810,17 @@ def local_frf(
     if band_hz is not None:
         lo, hi = band_hz
         line_range = (int(np.ceil(lo * n_samples / fs_hz)), int(np.floor(hi * n_samples / fs_hz)))
-    z = np.concatenate([u, y], axis=2).transpose(0, 2, 1)[order]  # (exp, C, N)
     from frfid.jitcache import numba_enabled
 
     if settings.method == "lpm" and numba_enabled():
+        z = np.concatenate([u, y], axis=2)[order]  # (exp, N, C): FFT along the time axis
         lines, S, PS, coh, H, var, t_u, t_y, nsel = _lpm_closed_loop(
             d[order], z, settings, line_range, label, n_in)
         extras = {"transient_u": t_u, "transient_y": t_y}
         if settings.adaptive:
             extras["half_width_lines"] = nsel.astype(np.int32)
         return lines * fs_hz / n_samples, S, PS, coh, H, var, extras
+    z = np.concatenate([u, y], axis=2).transpose(0, 2, 1)[order]  # (exp, C, N)
     parts = [
         _closed_loop_block(block, n_in, n_out)
         for block in _fit_blocks(d[order], z, settings, line_range, label)
@@ -841,8 +844,8 @@ def _lpm_closed_loop(d, z, settings: LocalSettings, line_range, label: str, n_in
     numpy temporaries. Returns lines and the arrays of :func:`_closed_loop_block`."""
     from frfid.measure.local_kernel import select_kernel
 
-    D, Z, top, lines, _ = _spectra(d, z, settings, line_range, label)
-    n_exp, C = Z.shape[:2]
+    D, Z, top, lines, _ = _spectra(d, z, settings, line_range, label, axis=1)
+    n_exp, C = Z.shape[0], Z.shape[2]
     n_out = C - n_in
     F = lines.size
     S = np.zeros((n_in, n_in, F), complex)

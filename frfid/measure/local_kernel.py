@@ -34,7 +34,8 @@ def _lpm_lines(D, Z, k0, k1, top, ns, R, G, T, QP, S2, PD, AV, a0, a1):  # pragm
     """LPM fits of lines a0..a1 (within the block k0..k1; the outputs' line index is
     ``k - k0``) for every half-width in ns (ascending).
 
-    D (E, K) complex, Z (E, C, K) complex (K = top + 1 lines, DC .. last below Nyquist);
+    D (E, K) complex, Z (E, K, C) complex (K >= top + 1 lines from DC; top: the last line
+    a window may use);
     outputs, candidate-first and line-major (written in order): G, T, S2 (J, E, L, C),
     QP (J, E, L, C (C + 1) / 2) the covariance ``E[dG_c dG_c2^*]`` for c <= c2 (row-major
     upper triangle), PD (J, E, L), AV (J, L) uint8 (1: the window of that half-width is
@@ -49,7 +50,7 @@ def _lpm_lines(D, Z, k0, k1, top, ns, R, G, T, QP, S2, PD, AV, a0, a1):  # pragm
     alone) is data-free: its Cholesky factor is made once per candidate, and each line
     needs the Schur complement of the (R+1) x (R+1) excitation block only.
     """
-    n_exp, n_ch = Z.shape[0], Z.shape[1]
+    n_exp, n_ch = Z.shape[0], Z.shape[2]
     m = R + 1
     p = 2 * m
     nm = 2 * R + 1
@@ -132,12 +133,12 @@ def _lpm_lines(D, Z, k0, k1, top, ns, R, G, T, QP, S2, PD, AV, a0, a1):  # pragm
             X[row, 0] = d.real * d.real + d.imag * d.imag
             X[row, 1] = dc
             for c in range(n_ch):
-                z = Z[e, c, i]
+                z = Z[e, i, c]
                 X[row, 2 + c] = dc * z
                 X[row, 2 + n_ch + c] = z
                 zc = z.conjugate()
                 for c2 in range(c, n_ch):
-                    X[row, 2 + 2 * n_ch + pair[c, c2]] = zc * Z[e, c2, i]
+                    X[row, 2 + 2 * n_ch + pair[c, c2]] = zc * Z[e, i, c2]
         valid[:] = 0
         for li in range(a0 - k0, a1 - k0 + 1):
             k = k0 + li
