@@ -355,7 +355,8 @@ def test_compiled_closed_loop_assembly_matches_the_numpy_path(monkeypatch, local
     """The compiled LPM path of ``estimate_frf`` (line kernel, then Lepski's choice and
     the closed-loop assembly in one compiled pass) against the numpy path
     (FRFID_NO_NUMBA=1: vectorised fits, ``_select``, ``_closed_loop_block``) on a 2 x 2
-    loop with the experiments in reverse order: every output to rounding."""
+    loop with the experiments in reverse order: every output to rounding; on 3 threads
+    and on 1 the same bits."""
     rng = np.random.default_rng(7)
     n = 8000
     d = rng.standard_normal((2, n))
@@ -366,11 +367,14 @@ def test_compiled_closed_loop_assembly_matches_the_numpy_path(monkeypatch, local
                             signal.lfilter([0.1], [1.0, -0.5], u[e, :, 1])], axis=-1)
                   for e in range(2)]) + 0.05 * rng.standard_normal(u.shape)
     out = []
-    for off in ("0", "1"):
+    for off, threads in (("0", "3"), ("1", "1"), ("0", "1")):
         monkeypatch.setenv("FRFID_NO_NUMBA", off)
+        monkeypatch.setenv("FRFID_FFT_WORKERS", threads)
         out.append(estimate_frf(d, u, y, FS, excited=[1, 0], method="lpm", local=local,
                                 band_hz=(5.0, 450.0)))
-    a, b = out
+    a, b, serial = out
+    for name in ("H", "H_std"):  # the lines' split among threads changes no bit
+        assert np.array_equal(getattr(a, name), getattr(serial, name)), name
     assert a.extras.keys() == b.extras.keys()
     for name in ("H", "H_std", "S", "PS", "coherence"):
         x, ref = getattr(a, name), getattr(b, name)

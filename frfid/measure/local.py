@@ -84,6 +84,7 @@ __all__ = [
 ]
 
 BLOCK_LINES = 4096  # output lines solved per block (bounds the memory of the regressors)
+KERNEL_LINES = 1024  # lines per call of the compiled LPM kernel (the threads' work items)
 MIN_POWER = 1e-10  # lines whose local excitation power is below this fraction of the peak
 METHODS = ("lpm", "lrm")
 # Default half-width per method, measured on the built-in master (10 s, RMS error within
@@ -524,22 +525,27 @@ def _kernel_candidates(D, Z, k0: int, k1: int, top: int, settings: LocalSettings
     def lines(a: int, b: int) -> None:
         kernel(D, Z, k0, k1, top, ns, int(settings.degree), G, T, QP, S2, PD, AV, a, b)
 
-    _in_threads(lines, k0, k1 + 1, pool)
+    _in_threads(lines, k0, k1 + 1, pool, piece=KERNEL_LINES)
     return G, T, QP, S2, PD, AV
 
 
-def _in_threads(task, lo: int, hi: int, pool: tuple | None) -> None:
-    """``task(a, b)`` on contiguous pieces ``a .. b`` (inclusive) of ``lo .. hi - 1``, one
-    per thread of ``pool`` = (ThreadPoolExecutor, threads) (the kernels release the GIL),
-    or at once without a pool."""
-    if pool is None or hi - lo < 2:
-        task(lo, hi - 1)
+def _in_threads(task, lo: int, hi: int, pool: tuple | None, piece: int = 0) -> None:
+    """``task(a, b)`` on contiguous pieces ``a .. b`` (inclusive) of ``lo .. hi - 1`` in the
+    threads of ``pool`` = (ThreadPoolExecutor, threads) (the kernels release the GIL), or
+    here without a pool. ``piece`` > 0: pieces of that many lines whatever the pool (the
+    LPM kernel's sums restart at a piece, so its rounding does not depend on the number
+    of threads); else one piece per thread."""
+    if piece > 0:
+        cuts = np.append(np.arange(lo, hi, piece), hi)
+    else:
+        parts = 1 if pool is None else pool[1]
+        cuts = np.linspace(lo, hi, parts + 1).round().astype(int)
+    pieces = [(int(a), int(b) - 1) for a, b in zip(cuts[:-1], cuts[1:], strict=True) if b > a]
+    if pool is None or len(pieces) < 2:
+        for a, b in pieces:
+            task(a, b)
         return
-    executor, threads = pool
-    cuts = np.linspace(lo, hi, threads + 1).round().astype(int)
-    jobs = [executor.submit(task, int(a), int(b) - 1)
-            for a, b in zip(cuts[:-1], cuts[1:], strict=True) if b > a]
-    for job in jobs:
+    for job in [pool[0].submit(task, a, b) for a, b in pieces]:
         job.result()
 
 
