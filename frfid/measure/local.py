@@ -819,9 +819,11 @@ def local_frf(
     from frfid.jitcache import numba_enabled
 
     if settings.method == "lpm" and numba_enabled():
-        z = np.concatenate([u, y], axis=2)[order]  # (exp, N, C): FFT along the time axis
+        # (exp, N, C), FFT along the time axis; experiments reordered after the FFT (a
+        # gather of the spectra up to the band, not of the record)
+        z = np.concatenate([u, y], axis=2)
         lines, S, PS, coh, H, var, t_u, t_y, nsel = _lpm_closed_loop(
-            d[order], z, settings, line_range, label, n_in)
+            d, z, settings, line_range, label, n_in, np.asarray(order))
         extras = {"transient_u": t_u, "transient_y": t_y}
         if settings.adaptive:
             extras["half_width_lines"] = nsel.astype(np.int32)
@@ -841,16 +843,21 @@ def local_frf(
     return lines * fs_hz / n_samples, S, PS, coh, H, var, extras
 
 
-def _lpm_closed_loop(d, z, settings: LocalSettings, line_range, label: str, n_in: int):
+def _lpm_closed_loop(d, z, settings: LocalSettings, line_range, label: str, n_in: int,
+                     order: np.ndarray):
     """LPM then the closed-loop assembly with the compiled kernels: the fits of every
     candidate window (:func:`frfid.measure.local_kernel.lpm_kernel`), then Lepski's
     choice and S, PS, H, coherence, var(H) per line
     (:func:`frfid.measure.local_kernel.select_kernel`): the numbers of
     :func:`_select` and :func:`_closed_loop_block` to rounding, without their stacked
-    numpy temporaries. Returns lines and the arrays of :func:`_closed_loop_block`."""
+    numpy temporaries. d (E, N), z (E, N, C) in recording order, ``order`` the experiment
+    exciting input j at position j. Returns lines and the arrays of
+    :func:`_closed_loop_block`."""
     from frfid.measure.local_kernel import select_kernel
 
     D, Z, top, lines, _ = _spectra(d, z, settings, line_range, label, axis=1)
+    if not np.array_equal(order, np.arange(order.size)):
+        D, Z = D[order], Z[order]
     n_exp, C = Z.shape[0], Z.shape[2]
     n_out = C - n_in
     F = lines.size
