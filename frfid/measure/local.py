@@ -49,9 +49,11 @@ excitation explains, as Welch's ``|G_yd|^2 / (G_dd G_yy)``.
 
 **Implementation.** The windows of all lines are gathered at once (``k + r`` index
 arrays), the regressors built for a block of lines and solved on the stacked normal
-equations (p x p per line and channel; LPM: a compiled line kernel,
-:mod:`frfid.measure.local_kernel`, all candidate windows in one pass); blocks of at most
-``BLOCK_LINES`` lines bound the memory. No Python loop per line. The offsets are scaled
+equations (p x p per line and channel); blocks of at most ``BLOCK_LINES`` lines bound the
+memory. LPM with numba: compiled kernels (:mod:`frfid.measure.local_kernel`: sliding
+window moments per candidate window, then Lepski's choice and the closed-loop assembly
+per line), on pieces of ``KERNEL_LINES`` lines in ``FRFID_FFT_WORKERS`` threads. No
+Python loop per line. The offsets are scaled
 to ``r / n`` and the D columns by the window's RMS of D, so the normal equations stay
 well conditioned whatever the excitation level. No maintained Python library implements
 LPM/LRM for closed-loop MIMO data (GraFIT, MIT, has a single-function LRM), hence this
