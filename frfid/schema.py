@@ -40,6 +40,7 @@ __all__ = [
     "POLY_DATASETS",
     "POSITIVE_ATTRS",
     "RENAMED_IN_V3",
+    "RESULT_DATASETS",
     "ROBOT",
     "TUNE",
     "TUNE_ATTRS",
@@ -53,6 +54,23 @@ __all__ = [
 
 #: The environments of a scenario: the groups of a results file.
 ENVIRONMENTS = ("impedance", "holonomic")
+#: Datasets of a results file's environment group: path in the group ->
+#: (:class:`frfid.simulate.SimResult` attribute, unit).
+RESULT_DATASETS: dict[str, tuple[str, str]] = {
+    "t": ("t", "s"),
+    "master/q": ("master_q", "rad"),
+    "slave/q": ("slave_q", "rad"),
+    "master/pose": ("master_pose", "m, m, rad"),
+    "slave/pose": ("slave_pose", "m, m, rad"),
+    "master/force": ("master_force", "N"),
+    "slave/force": ("slave_force", "N"),
+    "master/torque": ("master_torque", "N m"),
+    "slave/torque": ("slave_torque", "N m"),
+    "operator/pose_desired": ("pose_desired", "m, m, rad"),
+    "operator/force_desired": ("force_desired", "N"),
+    "operator/torque": ("operator_torque", "N m"),
+    "contact": ("contact", "bit 0 master, bit 1 slave"),
+}
 #: Groups of a measurement file (``/robot`` is a dataset: the robot's TOML text).
 EXPERIMENT, FRF, FIT, TUNE, CONTROLLER, ROBOT = (
     "experiment", "frf", "fit", "tune", "controller", "robot")

@@ -351,3 +351,12 @@ def test_c_second_order_sections_of_a_notched_chain(tmp_path, method):
     x = np.random.default_rng(3).standard_normal(N_SAMPLES) * 1e-3
     got = _run_c(exe, 0, x)
     assert _max_rel(got, scipy.signal.sosfilt(d.sos, x)) <= 1e-12
+
+
+def test_a_given_limit_is_labelled_by_what_it_is_not_by_a_flag(tuned):
+    js = prepare_export(tuned, u_limit_nm=2.5)
+    assert all(j.u_limit_nm == 2.5 and j.limit_source == export_mod.LIMIT_GIVEN for j in js)
+    files = render(js, "json")
+    text = b"".join(files.values()).decode()
+    assert export_mod.LIMIT_GIVEN in text and "--limit" not in text
+    assert prepare_export(tuned)[0].limit_source == "robot slave joints[].saturation_nm"

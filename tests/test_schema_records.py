@@ -149,3 +149,34 @@ def test_frf_records_round_trip(tmp_path):
     assert again.settings == got.settings and again.units == got.units
     for name in ("freq_hz", "H", "coherence", "H_std"):
         np.testing.assert_array_equal(getattr(again.frf, name), getattr(got.frf, name))
+
+
+def test_results_records_round_trip(tmp_path):
+    from frfid.schema import RESULT_DATASETS
+    from frfid.simulate.record import StoredRun
+    from frfid.simulate.store import read_results, stored_run, write_results, write_runs
+
+    rng = np.random.default_rng(7)
+    n = 50
+    shapes = {"t": (n,), "master_force": (n,), "slave_force": (n,), "force_desired": (n,),
+              "contact": (n,)}
+    arrays = {attr: rng.normal(size=shapes.get(attr, (n, 3)))
+              for attr, _unit in RESULT_DATASETS.values()}
+    arrays["contact"] = rng.integers(0, 4, n).astype(np.int8)
+    arrays["t"] = np.arange(n) / 1e3
+    rec = StoredRun(environment="holonomic", **arrays,
+                    diagnostics={"steps": 12, "energy_drift_ok": True},
+                    events={"touch": [0.01], "release": [0.04]},
+                    metrics={"penetration_m": 1e-4, "errors": {"x": [1.0, None]}},
+                    settings={"rate_hz": 1000.0, "seed": 3})
+    write_runs(tmp_path / "r.h5", {"holonomic": rec}, "demo", rec.settings)
+    assert_same_record(read_results(tmp_path / "r.h5")["holonomic"], rec)
+    # the engine's side: write_results(SimResult, metrics, settings) stores that record
+    write_results(tmp_path / "s.h5", {"holonomic": rec}, "demo",
+                  metrics={"holonomic": rec.metrics}, settings=rec.settings)
+    assert_same_record(read_results(tmp_path / "s.h5")["holonomic"],
+                       stored_run("holonomic", rec, rec.metrics, rec.settings))
+    # an old file without operator/torque reads with None there
+    with h5py.File(tmp_path / "r.h5", "r+") as f:
+        del f["holonomic/operator/torque"]
+    assert read_results(tmp_path / "r.h5")["holonomic"].operator_torque is None

@@ -74,7 +74,7 @@ import math
 import pickle
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any, NamedTuple
 
 import numpy as np
@@ -121,6 +121,7 @@ from frfid.simulate.plant import (
     rest_state,
     rk3_step,
 )
+from frfid.simulate.record import SimResult
 from frfid.simulate.scenario import ENVIRONMENTS, Scenario, scenario_trajectory
 
 __all__ = [
@@ -148,56 +149,6 @@ MAX_STATE = 1e12
 # scenario; 1e-3 means the step is ~5x too long for the plant's fastest modes
 ENERGY_DRIFT_LIMIT = 1e-3
 
-
-
-@dataclass
-class SimResult:
-    """One simulated run (N samples at the control rate).
-
-    Attributes
-    ----------
-    environment : str
-        "impedance" or "holonomic".
-    t : ndarray, shape (N,)
-        s.
-    master_q, slave_q : ndarray, shape (N, 3)
-        True joint angles, rad.
-    master_pose, slave_pose : ndarray, shape (N, 3)
-        [x m, y m, phi rad] from the true angles.
-    master_force, slave_force : ndarray, shape (N,)
-        Normal contact forces, N, positive pushing into the surface.
-    pose_desired : ndarray, shape (N, 3)
-        The operator's desired master pose.
-    force_desired : ndarray, shape (N,)
-        The operator's desired force, N.
-    master_torque, slave_torque : ndarray, shape (N, 3)
-        Controller torques applied during [t_k, t_k+1) (after saturation), N m.
-    operator_torque : ndarray, shape (N, 3)
-        N m.
-    contact : ndarray, shape (N,), int8
-        Bit 0 master in contact, bit 1 slave in contact.
-    diagnostics : dict
-        See :func:`run_scenario`.
-    events : dict
-        Commanded ``{"touch": [...], "release": [...]}`` times, s.
-    """
-
-    environment: str
-    t: np.ndarray
-    master_q: np.ndarray
-    slave_q: np.ndarray
-    master_pose: np.ndarray
-    slave_pose: np.ndarray
-    master_force: np.ndarray
-    slave_force: np.ndarray
-    pose_desired: np.ndarray
-    force_desired: np.ndarray
-    master_torque: np.ndarray
-    slave_torque: np.ndarray
-    operator_torque: np.ndarray
-    contact: np.ndarray
-    diagnostics: dict[str, Any] = field(default_factory=dict)
-    events: dict[str, list[float]] = field(default_factory=dict)
 
 
 # --- kernel data --------------------------------------------------------------------------

@@ -21,7 +21,6 @@ measurement files an existing results file is replaced, atomically, and the call
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -36,59 +35,16 @@ from frfid.fileformat import (
     write_new_file,
     write_root_attrs,
 )
-from frfid.schema import ENVIRONMENTS
+from frfid.schema import ENVIRONMENTS, RESULT_DATASETS
+from frfid.simulate.record import StoredRun
 from frfid.util import attr_text
 
 __all__ = [
     "ENVIRONMENTS", "RESULT_DATASETS", "StoredRun", "describe_results", "read_results",
-    "write_results",
+    "stored_run", "write_results", "write_runs",
 ]
 
-#: dataset path in the group -> (SimResult attribute, unit)
-RESULT_DATASETS: dict[str, tuple[str, str]] = {
-    "t": ("t", "s"),
-    "master/q": ("master_q", "rad"),
-    "slave/q": ("slave_q", "rad"),
-    "master/pose": ("master_pose", "m, m, rad"),
-    "slave/pose": ("slave_pose", "m, m, rad"),
-    "master/force": ("master_force", "N"),
-    "slave/force": ("slave_force", "N"),
-    "master/torque": ("master_torque", "N m"),
-    "slave/torque": ("slave_torque", "N m"),
-    "operator/pose_desired": ("pose_desired", "m, m, rad"),
-    "operator/force_desired": ("force_desired", "N"),
-    "operator/torque": ("operator_torque", "N m"),
-    "contact": ("contact", "bit 0 master, bit 1 slave"),
-}
 _OPTIONAL = {"operator/torque"}
-
-
-@dataclass
-class StoredRun:
-    """One environment's run read back from a results file.
-
-    Has the array attributes of :class:`frfid.simulate.SimResult` (same names, shapes
-    and units, see :data:`RESULT_DATASETS`), so the metrics and plots take either.
-    """
-
-    environment: str
-    t: np.ndarray
-    master_q: np.ndarray
-    slave_q: np.ndarray
-    master_pose: np.ndarray
-    slave_pose: np.ndarray
-    master_force: np.ndarray
-    slave_force: np.ndarray
-    master_torque: np.ndarray
-    slave_torque: np.ndarray
-    pose_desired: np.ndarray
-    force_desired: np.ndarray
-    contact: np.ndarray
-    operator_torque: np.ndarray | None = None
-    events: Any = None
-    diagnostics: dict[str, Any] = field(default_factory=dict)
-    metrics: dict[str, Any] = field(default_factory=dict)
-    settings: dict[str, Any] = field(default_factory=dict)
 
 
 def _check_run(env: str, run: Any) -> int:
@@ -161,14 +117,52 @@ def write_results(
     >>> read_results(out)["impedance"].t.shape
     (3,)
     """
-    if not runs:
-        raise FrfidError(f"{path}: no simulated environment to write")
-    for env, run in runs.items():
-        if env not in ENVIRONMENTS:
-            raise FrfidError(f"{path}: environment {env!r}: expected one of {ENVIRONMENTS}")
-        _check_run(env, run)
     metrics = metrics or {}
     settings = dict(settings or {})
+    records = {env: stored_run(env, run, metrics.get(env, {}), settings)
+               for env, run in runs.items()}
+    return write_runs(path, records, scenario, settings, robot)
+
+
+def stored_run(environment: str, run: Any, metrics: Mapping[str, Any] | None = None,
+               settings: Mapping[str, Any] | None = None) -> StoredRun:
+    """The :class:`StoredRun` of a run (a :class:`~frfid.simulate.SimResult` or anything
+    with its array attributes; the arrays are not copied)."""
+    return StoredRun(
+        environment=environment,
+        **{attr: getattr(run, attr, None) for attr, _unit in RESULT_DATASETS.values()},
+        diagnostics=dict(getattr(run, "diagnostics", None) or {}),
+        events=getattr(run, "events", None),
+        metrics=dict(metrics or {}), settings=dict(settings or {}),
+    )
+
+
+def write_runs(
+    path: str | Path,
+    records: Mapping[str, StoredRun],
+    scenario: str,
+    settings: Mapping[str, Any] | None = None,
+    robot: str = "master+slave",
+) -> bool:
+    """Write (or atomically replace) a results file from :class:`StoredRun` records (what
+    :func:`read_results` returns); ``settings`` is the root attr.
+
+    Returns
+    -------
+    bool
+        True when an existing file was replaced.
+
+    Raises
+    ------
+    FrfidError
+        No record, an unknown environment, or arrays of the wrong shape or non-finite.
+    """
+    if not records:
+        raise FrfidError(f"{path}: no simulated environment to write")
+    for env, rec in records.items():
+        if env not in ENVIRONMENTS:
+            raise FrfidError(f"{path}: environment {env!r}: expected one of {ENVIRONMENTS}")
+        _check_run(env, rec)
     path = Path(path)
     existed = path.exists()
 
@@ -176,27 +170,30 @@ def write_results(
         write_root_attrs(f, robot)
         f.attrs["kind"] = "results"
         f.attrs["scenario"] = scenario
-        write_json_attr(f, "settings", _jsonable(settings))
-        for env, run in runs.items():
-            g = f.create_group(env)
-            for dpath, (attr, unit) in RESULT_DATASETS.items():
-                value = getattr(run, attr, None)
-                if value is None:
-                    continue
-                arr = np.asarray(value)
-                arr = arr.astype(np.int8) if dpath == "contact" else arr.astype(float)
-                # shuffle + gzip level 1: 12 % smaller and 30 % faster than level 4 alone
-                # on the report's runs (noisy float64 compresses little at any level)
-                ds = g.create_dataset(dpath, data=arr, compression="gzip", compression_opts=1,
-                                      shuffle=True)
-                ds.attrs["units"] = unit
-            write_json_attr(g, "metrics", _jsonable(metrics.get(env, {})))
-            write_json_attr(g, "settings", _jsonable(settings))
-            write_json_attr(g, "events", _jsonable(getattr(run, "events", None)))
-            write_json_attr(g, "diagnostics", _jsonable(getattr(run, "diagnostics", None) or {}))
+        write_json_attr(f, "settings", _jsonable(dict(settings or {})))
+        for env, rec in records.items():
+            _write_run(f.create_group(env), rec)
 
     write_new_file(path, fill, force=True, kind="results")
     return existed
+
+
+def _write_run(g: h5py.Group, rec: StoredRun) -> None:
+    for dpath, (attr, unit) in RESULT_DATASETS.items():
+        value = getattr(rec, attr)
+        if value is None:
+            continue
+        arr = np.asarray(value)
+        arr = arr.astype(np.int8) if dpath == "contact" else arr.astype(float)
+        # shuffle + gzip level 1: 12 % smaller and 30 % faster than level 4 alone
+        # on the report's runs (noisy float64 compresses little at any level)
+        ds = g.create_dataset(dpath, data=arr, compression="gzip", compression_opts=1,
+                              shuffle=True)
+        ds.attrs["units"] = unit
+    write_json_attr(g, "metrics", _jsonable(rec.metrics))
+    write_json_attr(g, "settings", _jsonable(rec.settings))
+    write_json_attr(g, "events", _jsonable(rec.events))
+    write_json_attr(g, "diagnostics", _jsonable(rec.diagnostics or {}))
 
 
 def _jsonable(value: Any) -> Any:
@@ -256,6 +253,7 @@ def read_results(path: str | Path) -> dict[str, StoredRun]:
             for dpath, (attr, _unit) in RESULT_DATASETS.items():
                 if dpath not in g:
                     if dpath in _OPTIONAL:
+                        arrays[attr] = None
                         continue
                     raise FrfidError(f"{path}: /{env}/{dpath}: missing")
                 arrays[attr] = g[dpath][()]

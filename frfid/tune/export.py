@@ -42,6 +42,7 @@ if TYPE_CHECKING:
 
 __all__ = [
     "FORMATS",
+    "LIMIT_GIVEN",
     "LAYOUTS",
     "JointExport",
     "export",
@@ -51,6 +52,9 @@ __all__ = [
 ]
 
 FORMATS = ("sos", "c", "matlab", "json", "csv")
+#: ``limit_source`` of a clamp given by the caller (``u_limit_nm``; ``--limit`` in the CLI),
+#: written into the exported files: what it is, not how a command spells it.
+LIMIT_GIVEN = "given for every joint (u_limit_nm)"
 LAYOUTS = ("scipy", "cmsis")
 EXPORT_FORMAT = "frfid-export 1"
 
@@ -70,7 +74,8 @@ class JointExport:
     u_limit_nm : float
         Actuator limit |u| (N m), ``inf`` when unknown.
     limit_source : str
-        Where ``u_limit_nm`` comes from.
+        Where ``u_limit_nm`` comes from: the robot file's ``saturation_nm`` or
+        :data:`LIMIT_GIVEN` (the caller's ``u_limit_nm``).
     margins : dict
         ``crossover_hz``, ``phase_margin_deg``, ``gain_margin_upper_db``,
         ``gain_margin_lower_db``, ``peak_sensitivity_db`` (Ms, dB), ``modulus_margin``
@@ -196,7 +201,7 @@ def prepare_export(
     n_max = max(int(n[5:]) for n in names)
     limits, source = _robot_limits(robot, n_max)
     if u_limit_nm is not None:
-        limits, source = [float(u_limit_nm)] * n_max, "--limit"
+        limits, source = [float(u_limit_nm)] * n_max, LIMIT_GIVEN
     out = []
     for name in names:
         e = tunes[name]
