@@ -152,9 +152,10 @@ def test_delay_grid_table(monkeypatch):
     assert "200 ms" in text and "400 ms" in text and "14.4 mm" in text and "NOT" in text
 
 
-def test_passivity_control_keeps_the_holonomic_scenario_stable_at_700_ms():
-    plain = delay_run(REPORT, MASTER, SLAVE, MODELS, "holonomic", 0.7, "none")
-    tdpa = delay_run(REPORT, MASTER, SLAVE, MODELS, "holonomic", 0.7, "tdpa")
+@pytest.mark.parametrize("env", ["holonomic", "impedance"])
+def test_tdpa_keeps_the_scenario_stable_at_700_ms(env):
+    plain = delay_run(REPORT, MASTER, SLAVE, MODELS, env, 0.7, "none")
+    tdpa = delay_run(REPORT, MASTER, SLAVE, MODELS, env, 0.7, "tdpa")
     assert not plain.stable and "contact not held" in plain.reason
     assert tdpa.stable, tdpa.reason
     e = tdpa.channel_energy_j

@@ -74,6 +74,10 @@ PASSIVITY_WAVE = 2
 MAX_DELAY_S = 0.5
 # [chosen] defaults of the wave channel (docs/SIMULATE.md explains them)
 WAVE_IMPEDANCE_N_S_PER_M = 100.0
+# [chosen] bound of the TDPA controller's damping, N m s/rad: with 1 or 2 the report
+# scenario holds contact at 700 ms round trip in both environments, with 3 not in the
+# impedance one, with 5 (the default until stop 21) in neither (docs/SIMULATE.md)
+TDPA_MAX_DAMPING_N_M_S_PER_RAD = 2.0
 WAVE_VELOCITY_FILTER_HZ = 5.0
 WAVE_DRIFT_GAIN_PER_S = 10.0
 
@@ -113,7 +117,7 @@ class ChannelParams:
     seed: int = 0
     architecture: str = "position-force"
     passivity: str = "none"
-    max_damping: float = 5.0
+    max_damping: float = TDPA_MAX_DAMPING_N_M_S_PER_RAD
     wave_impedance: float = WAVE_IMPEDANCE_N_S_PER_M
     wave_velocity_filter_hz: float = WAVE_VELOCITY_FILTER_HZ
     wave_drift_gain: float = WAVE_DRIFT_GAIN_PER_S
@@ -230,7 +234,7 @@ def parse_channel(table) -> ChannelParams:  # noqa: ANN001 - a frfid.tomltable.T
         delay_s=delay, jitter_s=table.num("jitter_s", 0.0), loss=table.num("loss", 0.0),
         seed=seed, architecture=table.get("architecture", "position-force"),
         passivity=table.get("passivity", "none"),
-        max_damping=table.num("max_damping_n_m_s_per_rad", 5.0),
+        max_damping=table.num("max_damping_n_m_s_per_rad", TDPA_MAX_DAMPING_N_M_S_PER_RAD),
         wave_impedance=table.num("wave_impedance_n_s_per_m", WAVE_IMPEDANCE_N_S_PER_M),
         wave_velocity_filter_hz=table.num("wave_velocity_filter_hz", WAVE_VELOCITY_FILTER_HZ),
         wave_drift_gain=table.num("wave_drift_gain_per_s", WAVE_DRIFT_GAIN_PER_S),

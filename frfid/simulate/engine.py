@@ -256,12 +256,16 @@ class Signals(NamedTuple):
         Operator's desired force, N.
     noise_master, noise_slave : ndarray, shape (N, 3)
         Sensor noise added to each robot's encoder angles, rad.
+    force_on : ndarray, shape (N,)
+        1.0 where the operator's force PID may act (while touching), else 0.0
+        (:func:`_operator_force_gate`).
     """
 
     q_operator: np.ndarray
     force_desired: np.ndarray
     noise_master: np.ndarray
     noise_slave: np.ndarray
+    force_on: np.ndarray
 
 
 class LoopState(NamedTuple):
@@ -626,7 +630,7 @@ def _kernel(k_start, k_stop, settings, master, slave, ctrl, signals, state, out,
         slave.quantisation
     selbow = slave.elbow
     fb, fa, fz, fpid, fstate = ctrl.b, ctrl.a, ctrl.z, ctrl.pid, ctrl.pid_state
-    q_op, force_d = signals.q_operator, signals.force_desired
+    q_op, force_d, force_on = signals.q_operator, signals.force_desired, signals.force_on
     mnoise, snoise = signals.noise_master, signals.noise_slave
     xm, xs, rsm, rss = state.x_master, state.x_slave, state.rs_master, state.rs_slave
     st, diag = state.st, state.diag
@@ -701,10 +705,11 @@ def _kernel(k_start, k_stop, settings, master, slave, ctrl, signals, state, out,
             m2s_recv[M2S_Y] = _wave_slave(u_rx, fs, m2s_recv[M2S_Y], ch_wave, ch_e, dt)
         _velocity(qm, ch_e, CH_QPREV_M, k, vm, dt)
         _velocity(qs, ch_e, CH_QPREV_S, k, vs, dt)
-        # 1. operator (force PID engaged while touching with a desired force)
+        # 1. operator (force PID engaged while touching in its force phase: from F_d > 0
+        # to the commanded release, see _operator_force_gate)
         fd = force_d[k]
         f_o = fpid[P_OPERATOR, PID_FEEDFORWARD] * fd + _force_pid(
-            fpid, fstate, P_OPERATOR, fd - fm, am != 0 and fd > 0.0, dt
+            fpid, fstate, P_OPERATOR, fd - fm, am != 0 and force_on[k] != 0.0, dt
         )
         for i in range(3):
             tau_o[i] = filter_step(fb, fa, fz, F_OP_POS + i, q_op[k, i] - qm[i]) - jcm[i] * f_o
@@ -875,6 +880,32 @@ def _sensor_noise(seed: int, n: int, std_master: np.ndarray,
         return rng.standard_normal((n, 3)) * std_master, rng.standard_normal((n, 3)) * std_slave
 
     return _setup_cached(("noise", int(seed), int(n), std_master, std_slave), make)
+
+
+def _operator_force_gate(t: np.ndarray, force: np.ndarray,
+                         events: dict[str, list[float]]) -> np.ndarray:
+    """Where the operator's force PID may act: F_d > 0, and from the last F_d > 0 before
+    each commanded release to that release (the "pause on surface": the hand keeps its
+    light contact, holding F_m at F_d = 0, instead of letting go when F_d reaches 0).
+
+    Returns
+    -------
+    ndarray, shape (N,)
+        1.0 or 0.0 per sample of ``t`` (s).
+
+    Examples
+    --------
+    >>> t = np.arange(6.0)
+    >>> _operator_force_gate(t, np.array([0, 1, 1, 0, 0, 0.0]), {"release": [4.0]})
+    array([0., 1., 1., 1., 0., 0.])
+    """
+    gate = force > 0.0
+    for t_release in events.get("release", []):
+        end = int(np.searchsorted(t, t_release - 1e-9))
+        pressed = np.flatnonzero(gate[:end])
+        if pressed.size:
+            gate[pressed[-1]:end] = True
+    return gate.astype(float)
 
 
 def _stored_controllers(models: Models, dt: float) -> list | None:
@@ -1050,7 +1081,8 @@ def _prepare_run(scenario: Scenario, master: Robot, slave: Robot, models: Models
         slave=ps,
         ctrl=_controller_arrays(scenario, environment, models, dt, q_op[0]),
         signals=Signals(q_operator=q_op, force_desired=traj.force[:n], noise_master=noise_m,
-                        noise_slave=noise_s),
+                        noise_slave=noise_s,
+                        force_on=_operator_force_gate(traj.t, traj.force, traj.events)[:n]),
         state=_initial_state(pm, ps, q_op[0], qs0, kin_m, kin_s),
         out=_outputs(n),
         channel=_channel_arrays(scenario.channel, n, rate_hz, kin_m.forward(q_op[0])),
