@@ -390,8 +390,8 @@ def _spectra(d, z, settings: LocalSettings, line_range, label: str, axis: int = 
         )
     # X(k) / sqrt(N) (norm="ortho"), every line up to Nyquist (contiguous; the windows
     # never pass line ``top``)
-    D = sp_fft.rfft(d, axis=-1, workers=-1, norm="ortho")  # (n_exp, K)
-    Z = sp_fft.rfft(z, axis=axis, workers=-1, norm="ortho")  # (n_exp, C, K)
+    D = sp_fft.rfft(d, axis=-1, workers=fft_workers(), norm="ortho")  # (n_exp, K)
+    Z = sp_fft.rfft(z, axis=axis, workers=fft_workers(), norm="ortho")  # (n_exp, C, K)
     p_d = _window_mean(np.abs(D) ** 2, n)  # (n_exp, K), valid for lo_all..hi_all
     if line_range is None:
         lines = np.arange(lo_all, hi_all + 1)
