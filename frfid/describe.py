@@ -186,7 +186,7 @@ def _fit_lines(e: dict[str, Any]) -> list[str]:
             continue
         params = " ".join(f"{k}={p['value']:.4g}±{p['std']:.2g}"
                           for k, p in (a.get("params") or {}).items())
-        band = a.get("band") or [float("nan")] * 2
+        band = a.get("band_hz") or a.get("band") or [float("nan")] * 2
         chi2 = a.get("chi2")
         chi = "-" if chi2 is None or chi2 != chi2 else f"{chi2:.3g} ({a.get('verdict', '?')})"
         out.append(

@@ -80,7 +80,7 @@ GROUPS = (EXPERIMENT, FRF, FIT, TUNE, CONTROLLER)
 JSON_ATTRS: dict[str, type] = {
     "settings": dict, "excitation": dict, "params": dict, "skipped": dict,
     "gain_margins": dict, "chain": dict, "metrics": dict, "diagnostics": dict,
-    "request": dict, "band": list, "above_band": dict,
+    "request": dict, "band_hz": list, "band": list, "above_band": dict,
 }
 #: Numeric attributes that must be positive and finite (version 3 and older names).
 POSITIVE_ATTRS = ("fs_hz", "bandwidth_hz", "dt_s", "fs", "bandwidth", "dt")
@@ -101,7 +101,7 @@ UNITS: dict[str, dict[str, str]] = {
                  "y": "rad", "t": "s"},
     CONTROLLER: {"fs_hz": "Hz"},
     FRF: {"freq": "Hz", "H": "rad/(N m)", "resolution_hz": "Hz", "nperseg": "samples"},
-    FIT: {"band": "Hz", "delay_s": "s", "known_delay_s": "s", "are": "1", "mre": "1"},
+    FIT: {"band_hz": "Hz", "delay_s": "s", "known_delay_s": "s", "are": "1", "mre": "1"},
     TUNE: {"bandwidth_hz": "Hz", "crossover_hz": "Hz", "phase_margin_deg": "deg",
            "phase_margin_target_deg": "deg", "phase_margin_sampled_deg": "deg",
            "peak_sensitivity_db": "dB", "modulus_margin": "1",
@@ -114,6 +114,7 @@ UNITS: dict[str, dict[str, str]] = {
 RENAMED_IN_V3: dict[str, dict[str, str]] = {
     EXPERIMENT: {"fs_hz": "fs", "duration_s": "duration"},
     CONTROLLER: {"fs_hz": "fs"},
+    FIT: {"band_hz": "band"},
     TUNE: {"dt_s": "dt", "bandwidth_hz": "bandwidth", "phase_margin_deg": "phase_margin",
            "phase_margin_target_deg": "phase_margin_target",
            "phase_margin_sampled_deg": "phase_margin_sampled"},

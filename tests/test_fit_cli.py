@@ -58,7 +58,7 @@ def test_default_file_table_and_store(tmp_path: Path, monkeypatch: pytest.Monkey
         assert list(g["den"][()].shape) == [3] and g.attrs["form"] == "K/(s*(tau*s+1))"
         params = json.loads(g.attrs["params"])
         assert params["tau"]["value"] == pytest.approx(0.075, rel=0.01)
-        assert json.loads(g.attrs["band"]) == [0.25, 20.0]
+        assert json.loads(g.attrs["band_hz"]) == [0.25, 20.0]
         for key in ("are", "mre", "chi2", "weighting"):
             assert key in g.attrs
 

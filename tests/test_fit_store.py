@@ -56,7 +56,7 @@ def test_write_and_read_back(tmp_path: Path) -> None:
     assert j1["form"] == "K/(s*(tau*s+1))"
     assert j1["params"]["K"]["value"] == pytest.approx(1.25, rel=0.01)
     np.testing.assert_allclose(j1["den"], fits.results[0].den)
-    assert j1["band"] == [0.25, 20.0] and j1["weighting"] == "std"
+    assert j1["band_hz"] == [0.25, 20.0] and j1["weighting"] == "std"
     assert np.isfinite(j1["chi2"]) and j1["are"] < 0.02
     assert stored["element12"]["params"]["K"]["value"] == pytest.approx(0.03 * 1.25, rel=0.02)
     assert stored["element12"]["output"] == 1 and stored["element12"]["input"] == 2
@@ -71,7 +71,7 @@ def test_second_fit_needs_force_and_raw_data_stay(tmp_path: Path) -> None:
         write_fits(fit_file(path, fmax=50.0))
     assert path.read_bytes() == raw  # unchanged
     assert write_fits(fit_file(path, fmax=10.0), force=True) is True
-    assert read_fits(path)["joint1"]["band"] == [0.25, 10.0]
+    assert read_fits(path)["joint1"]["band_hz"] == [0.25, 10.0]
     assert (digest(path, "frf"), digest(path, "experiment")) == before
 
 
@@ -124,7 +124,7 @@ def test_fit_records_read_back_as_written(tmp_path: Path) -> None:
     assert j1.band_hz == (0.25, 20.0) and j1.output == j1.input == 1
     assert j1.params["K"]["value"] == pytest.approx(1.25, rel=0.01)
     entry = read_fits(path)["joint1"]
-    assert entry["band"] == [0.25, 20.0] and entry["are"] == j1.are
+    assert entry["band_hz"] == [0.25, 20.0] and entry["are"] == j1.are
 
 
 def test_fit_records_of_a_v1_file_and_a_damaged_group(tmp_path: Path) -> None:
@@ -136,10 +136,10 @@ def test_fit_records_of_a_v1_file_and_a_damaged_group(tmp_path: Path) -> None:
     write_fits(fit_file(path))
     with h5py.File(path, "r+") as h:
         del h["fit/joint2"].attrs["are"]
-        h["fit/joint1"].attrs["band"] = "[1.0]"
-    with pytest.raises(FrfidError, match=r"d\.h5: /fit/joint1: band: expected \[fmin_hz"):
+        h["fit/joint1"].attrs["band_hz"] = "[1.0]"
+    with pytest.raises(FrfidError, match=r"d\.h5: /fit/joint1: band_hz: expected \[fmin_hz"):
         read_fit_records(path)
     with h5py.File(path, "r+") as h:
-        h["fit/joint1"].attrs["band"] = "[0.25, 20.0]"
+        h["fit/joint1"].attrs["band_hz"] = "[0.25, 20.0]"
     with pytest.raises(FrfidError, match=r"d\.h5: /fit/joint2: are: missing"):
         read_fit_records(path)

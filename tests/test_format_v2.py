@@ -6,6 +6,7 @@ tests/data/README.md): its /tune groups hold ``modulus_margin`` = peak |S| in dB
 
 from __future__ import annotations
 
+import json
 import shutil
 from pathlib import Path
 
@@ -140,6 +141,7 @@ def test_a_v2_file_reads_with_version_3_names() -> None:
     """Format version 3 renamed /experiment fs, duration, /controller fs and /tune dt,
     bandwidth, phase_margin*: the typed readers take the version-2 names."""
     from frfid.fit.api import sample_rate
+    from frfid.fit.store import read_fit_records
     from frfid.measure.store import describe_file, read_controllers, read_experiments
     from frfid.tune.store import read_tune_records
 
@@ -147,6 +149,7 @@ def test_a_v2_file_reads_with_version_3_names() -> None:
         exp = dict(f["experiment"].attrs)
         ctrl_fs = float(f["controller/joint1"].attrs["fs"])
         raw = {k: dict(f[f"tune/{k}"].attrs) for k in f["tune"]}
+        band = json.loads(f["fit/joint2"].attrs["band"])
     assert "fs_hz" not in exp and "bandwidth_hz" not in raw["joint1"]
     assert read_experiments(V2).fs_hz == exp["fs"] == 400.0
     assert read_frf(V2).fs_hz == sample_rate(V2) == exp["fs"]
@@ -154,6 +157,7 @@ def test_a_v2_file_reads_with_version_3_names() -> None:
     info = describe_file(V2)["contents"]["experiment"]
     assert info["fs_hz"] == exp["fs"] and info["duration_s"] == exp["duration"]
     assert "fs" not in info and "duration" not in info
+    assert list(read_fit_records(V2)["joint2"].band_hz) == band
     for name, rec in read_tune_records(V2).items():
         a = raw[name]
         assert rec.dt_s == a["dt"] and rec.bandwidth_hz == a["bandwidth"] == 25.0

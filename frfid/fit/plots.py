@@ -143,7 +143,7 @@ def stored_fit_figure(
     num = np.asarray(entry["num"], dtype=float)
     den = np.asarray(entry["den"], dtype=float)
     delay = float(entry.get("delay_s") or 0.0) + float(entry.get("known_delay_s") or 0.0)
-    band = tuple(float(b) for b in entry.get("band", (freq_hz[0], freq_hz[-1])))
+    band = tuple(float(b) for b in entry.get("band_hz", (freq_hz[0], freq_hz[-1])))
     upper = max(band[1], float((entry.get("above_band") or {}).get("up_to_hz") or band[1]))
     ok = np.isfinite(H) & (freq_hz <= upper)
     f = freq_hz[ok]

@@ -11,11 +11,11 @@ Layout:
   ``form``, ``order``, ``integrators``, ``delay_s`` (the model's fitted delay, s; 0
   without ``--delay``), ``known_delay_s`` (removed from the data before fitting, not part
   of the model: the zero-order hold's 1/(2 fs) when the file records fs), ``params`` (JSON
-  ``{name: {"value", "std"}}``), ``band`` (JSON ``[fmin, fmax]`` Hz), ``band_rule``,
-  ``n_lines``, ``weighting``, ``are``, ``mre``, ``chi2`` (NaN without H_std),
-  ``verdict``, ``above_band`` (JSON: n_lines, are, mre, chi2 above fmax), ``output``,
-  ``input`` (1-based), ``warnings`` (JSON list of one-line strings; absent in files
-written before it existed).
+  ``{name: {"value", "std"}}``), ``band_hz`` (JSON ``[fmin, fmax]`` Hz; ``band`` before
+  format version 3), ``band_rule``, ``n_lines``, ``weighting``, ``are``, ``mre``,
+  ``chi2`` (NaN without H_std), ``verdict``, ``above_band`` (JSON: n_lines, are, mre,
+  chi2 above fmax), ``output``, ``input`` (1-based), ``warnings`` (JSON list of
+  one-line strings; absent in files written before it existed).
 
 The file is changed with :func:`frfid.fileformat.update_file` (atomic; /experiment and
 /frf are copied byte for byte and never opened for writing by this module).
@@ -34,6 +34,7 @@ import numpy as np
 from frfid.errors import FrfidError
 from frfid.fileformat import open_for_reading, read_json_attr, update_file, write_json_attr
 from frfid.fit.api import FileFit
+from frfid.schema import FIT, stored_name
 from frfid.util import attr_text
 
 __all__ = ["FIT_GROUP", "FitRecord", "has_fit", "read_fit_records", "read_fits", "write_fits"]
@@ -115,7 +116,7 @@ class FitRecord:
     params : dict
         ``{name: {"value", "std"}}``.
     band_hz : tuple of float
-        ``(fmin, fmax)`` of the fit, Hz (attr ``band``).
+        ``(fmin, fmax)`` of the fit, Hz (attr ``band_hz``).
     band_rule, weighting, verdict : str
     n_lines : int
     are, mre, chi2 : float
@@ -170,13 +171,14 @@ class FitRecord:
 
     def as_entry(self) -> dict[str, Any]:
         """The record as :func:`read_fits` gives it: the file's attr names as keys."""
-        entry = {k: v for k, v in vars(self).items() if k not in ("name", "band_hz")}
-        entry["band"] = list(self.band_hz)
+        entry = {k: v for k, v in vars(self).items() if k != "band_hz"}
+        del entry["name"]
+        entry["band_hz"] = list(self.band_hz)
         entry["warnings"] = list(self.warnings)
         return entry
 
 
-#: Attributes of a ``/fit/<element>`` group per kind (``band`` holds ``band_hz``).
+#: Attributes of a ``/fit/<element>`` group per kind.
 _TEXT_ATTRS = ("form", "order", "band_rule", "weighting", "verdict")
 _INT_ATTRS = ("integrators", "n_lines", "output", "input")
 _FLOAT_ATTRS = ("delay_s", "known_delay_s", "are", "mre", "chi2")
@@ -193,23 +195,24 @@ def _write_one(g: h5py.Group, rec: FitRecord) -> None:
     for key in _FLOAT_ATTRS:
         g.attrs[key] = getattr(rec, key)
     write_json_attr(g, "params", rec.params)
-    write_json_attr(g, "band", list(rec.band_hz))
+    write_json_attr(g, "band_hz", list(rec.band_hz))
     write_json_attr(g, "above_band", rec.above_band)
     write_json_attr(g, "warnings", list(rec.warnings))
 
 
 def _read_one(g: h5py.Group, name: str) -> FitRecord:
+    band_attr = stored_name(g.attrs, FIT, "band_hz")  # "band" before format version 3
     where = f"{g.file.filename}: {g.name}"
     missing = [k for k in ("num", "den") if k not in g] + [
-        k for k in (*_TEXT_ATTRS, *_INT_ATTRS, *_FLOAT_ATTRS, "params", "band", "above_band")
+        k for k in (*_TEXT_ATTRS, *_INT_ATTRS, *_FLOAT_ATTRS, "params", band_attr, "above_band")
         if k not in g.attrs]
     if missing:
         raise FrfidError(f"{where}: {missing[0]}: missing (expected a group written by "
                          "frfid fit)")
     attrs = g.attrs
-    band = read_json_attr(g, "band")
+    band = read_json_attr(g, band_attr)
     if not (isinstance(band, list) and len(band) == 2):
-        raise FrfidError(f"{where}: band: expected [fmin_hz, fmax_hz], got {band!r}")
+        raise FrfidError(f"{where}: {band_attr}: expected [fmin_hz, fmax_hz], got {band!r}")
     try:
         return FitRecord(
             name=name, num=g["num"][()], den=g["den"][()],
@@ -255,7 +258,7 @@ def read_fits(path: str | Path) -> dict[str, dict[str, Any]]:
     Returns
     -------
     dict
-        ``{"joint1": {"num": ndarray, "den": ndarray, "params": {...}, "band": [..],
+        ``{"joint1": {"num": ndarray, "den": ndarray, "params": {...}, "band_hz": [..],
         "are": .., ...}, ...}``: the datasets and attributes listed in the module docstring.
 
     Raises

@@ -110,8 +110,9 @@ def _read_model(g: h5py.Group, where: str) -> tuple[control.TransferFunction, An
         pn, pd = control.pade(delay, PADE_ORDER)
         model = model * control.tf(pn, pd)
     band = None
-    if "band" in g.attrs:
-        raw = read_json_attr(g, "band")
+    band_attr = schema.stored_name(g.attrs, schema.FIT, "band_hz")
+    if band_attr in g.attrs:
+        raw = read_json_attr(g, band_attr)
         arr = np.asarray(raw, dtype=float).ravel()
         if arr.size == 2 and np.all(np.isfinite(arr)) and 0 < arr[0] < arr[1]:
             band = (float(arr[0]), float(arr[1]))
