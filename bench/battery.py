@@ -480,8 +480,9 @@ def main() -> None:  # noqa: C901, PLR0915 - a list of cases
         return "bad.h5"
 
     malformed = {
+        # format 3 names the rate fs_hz; the v2 name on a v3 file is refused as well
         "fs-abc": 'f["experiment"].attrs["fs"] = "abc"',
-        "fs-array": 'f["experiment"].attrs["fs"] = np.arange(3.0)',
+        "fs_hz-array": 'f["experiment"].attrs["fs_hz"] = np.arange(3.0)',
         "json-broken": 'f["frf"].attrs["settings"] = "{not json"',
         "fit-params-string": 'f["fit/joint1"].attrs["params"] = "oops"',
         "fit-num-string": 'del f["fit/joint1/num"]; f["fit/joint1/num"] = "abc"',
@@ -507,7 +508,7 @@ def main() -> None:  # noqa: C901, PLR0915 - a list of cases
 
     @case("07-sim-with-malformed-slave", 7)
     def _(d):
-        name = bad_file(d, 'f["tune/joint1"].attrs["bandwidth"] = "fast"')
+        name = bad_file(d, 'f["tune/joint1"].attrs["bandwidth_hz"] = "fast"')
         return expect_error(d, [*SIM, "--master", "master.h5", "--slave", name], keep=(name,))
 
     @case("07-huge-declared-dataset", 7)
