@@ -23,6 +23,7 @@ from frfid import defaults
 from frfid.errors import FrfidError
 from frfid.h5check import in_check_session
 from frfid.progress import compile_notice, kernel_state
+from frfid.schema import joint_number
 from frfid.simulate.inputs import has_group
 from frfid.simulate.store import ENVIRONMENTS
 from frfid.util import plain
@@ -319,11 +320,11 @@ def stage_summaries(master_path: str | Path, slave_path: str | Path) -> dict[str
                 "joint": key, "K": _param(r.params, "K"), "tau": _param(r.params, "tau"),
                 "are": r.are, "mre": r.mre, "band_hz": list(r.band_hz),
             }
-            for key, r in sorted(fits.items()) if key.startswith("joint")
+            for key, r in sorted(fits.items()) if joint_number(key) is not None
         ]
         if robot == "slave" and has_group(path, "tune"):
             for key, r in sorted(read_tune_records(path).items()):
-                if not key.startswith("joint"):
+                if joint_number(key) is None:
                     continue
                 out["tune"][key] = {
                     "crossover_hz": plain(r.crossover_hz or r.bandwidth_hz),

@@ -37,7 +37,7 @@ from frfid.fileformat import (
 )
 from frfid.frf import FRF
 from frfid.inputkind import read_input_kind
-from frfid.schema import joint_groups, joint_number
+from frfid.schema import joint_group, joint_groups, joint_number
 from frfid.util import json_default, plain
 
 __all__ = [
@@ -347,7 +347,7 @@ def _write_controllers(f: h5py.File, controllers: list[ControllerRecord]) -> Non
     g = f.create_group("controller")
     g.attrs["units"] = "N m/rad"
     for k, c in enumerate(controllers, start=1):
-        j = g.create_group(f"joint{k}")
+        j = g.create_group(joint_group(k))
         j.create_dataset("num", data=np.asarray(c.num, dtype=float))
         j.create_dataset("den", data=np.asarray(c.den, dtype=float))
         if c.num_d is not None and c.den_d is not None:
@@ -451,7 +451,7 @@ def read_experiments(path: str | Path) -> StoredExperiments:
         ds, us, ys = [], [], []
         units: dict[str, str] = {}
         for k in joints:
-            j = g[f"joint{k}"]
+            j = g[joint_group(k)]
             for key in ("t", "d", "u", "y"):
                 if key not in j:
                     raise FrfidError(f"{path}: /experiment/joint{k}/{key}: missing")
@@ -500,7 +500,7 @@ def read_controllers(path: str | Path) -> list[ControllerRecord] | None:
         g = f["controller"]
         out = []
         for k in _joint_groups(g):
-            j = g[f"joint{k}"]
+            j = g[joint_group(k)]
             for key in ("num", "den"):
                 if key not in j:
                     raise FrfidError(f"{path}: /controller/joint{k}/{key}: missing")
@@ -626,7 +626,7 @@ def _describe_experiment(g: h5py.Group) -> dict[str, Any]:
         kind, how = read_input_kind(g.file)
         info["input_kind"] = f"{kind} ({how})"
     if joints:
-        j = g[f"joint{joints[0]}"]
+        j = g[joint_group(joints[0])]
         if "t" in j:
             info["samples"] = int(j["t"].shape[0])
         if "u" in j:
@@ -637,12 +637,12 @@ def _describe_experiment(g: h5py.Group) -> dict[str, Any]:
 def _describe_controller(g: h5py.Group) -> dict[str, Any]:
     out = {}
     for k in _joint_groups(g):
-        j = g[f"joint{k}"]
+        j = g[joint_group(k)]
         entry = {key: j[key][()].tolist() for key in ("num", "den", "num_d", "den_d") if key in j}
         fs = schema.stored_name(j.attrs, schema.CONTROLLER, "fs_hz")
         if fs in j.attrs:
             entry["fs_hz"] = plain(j.attrs[fs])
-        out[f"joint{k}"] = entry
+        out[joint_group(k)] = entry
     return out
 
 

@@ -50,6 +50,7 @@ from frfid.measure.store import (
 )
 from frfid.measure.welch import WelchAccumulator
 from frfid.robots import Robot
+from frfid.schema import joint_group
 
 __all__ = ["write_streamed_measurement"]
 
@@ -164,7 +165,7 @@ def _joint_datasets(
 ) -> dict[str, h5py.Dataset]:
     """Empty full-length datasets ``joint<joint>/{t, d, u, y}``, filled chunk by chunk (the
     layout :func:`frfid.measure.store.write_measurement` writes)."""
-    j = g.create_group(f"joint{joint}")
+    j = g.create_group(joint_group(joint))
     t = j.create_dataset("t", shape=(n_samples,), dtype=float, compression="gzip",
                          shuffle=True)
     t.attrs["units"] = _RIG_UNITS["t"]

@@ -155,7 +155,7 @@ def _discrete_settings(path: Path) -> tuple[float | None, float | None]:
 
     if not has_group(path, TUNE_GROUP):
         return None, None
-    records = {k: r for k, r in read_tune_records(path).items() if k.startswith("joint")}
+    records = {k: r for k, r in read_tune_records(path).items() if joint_number(k) is not None}
     if not records or any(r.num_d is None for r in records.values()):
         return None, None
     r = records.get("joint1") or next(iter(records.values()))

@@ -31,7 +31,7 @@ import numpy as np
 import scipy.signal
 
 from frfid.errors import FrfidError
-from frfid.schema import joint_group, joint_groups
+from frfid.schema import joint_group, joint_groups, joint_number
 from frfid.tune.ccode import CController, antiwindup_sign, c_sources, integrator_section
 from frfid.tune.chain import Chain
 from frfid.tune.sos import METHODS, DiscreteController, discretize_chain
@@ -192,13 +192,14 @@ def prepare_export(
         wanted = [joint_group(k) for k in joints]
         for w in wanted:
             if w not in tunes:
-                raise FrfidError(f"joint {w[5:]}: {path} has /tune for "
-                                 f"{', '.join(n[5:] for n in names)} only", parameter="joint")
+                raise FrfidError(f"joint {joint_number(w)}: {path} has /tune for "
+                                 f"{', '.join(str(joint_number(n)) for n in names)} only",
+                                 parameter="joint")
         names = wanted
     with open_for_reading(path) as f:
         raw = f.attrs.get("robot")
     robot = attr_text(raw)
-    n_max = max(int(n[5:]) for n in names)
+    n_max = max(int(joint_number(n) or 0) for n in names)
     limits, source = _robot_limits(robot, n_max)
     if u_limit_nm is not None:
         limits, source = [float(u_limit_nm)] * n_max, LIMIT_GIVEN
@@ -218,7 +219,7 @@ def prepare_export(
             d = discretize_chain(chain, rate, method, pw, norm_hz=pw or _crossover(e, where))
         except FrfidError as exc:
             raise exc.within(where) from None
-        k = int(name[5:])
+        k = int(joint_number(name) or 0)
         out.append(JointExport(name, chain, d, limits[k - 1], source, _margins(e)))
     return out
 

@@ -54,7 +54,7 @@ from frfid.fileformat import (
     update_file,
     write_json_attr,
 )
-from frfid.schema import joint_groups, joint_number
+from frfid.schema import joint_group, joint_groups, joint_number
 from frfid.tune.chain import Chain, chain_from_params
 from frfid.tune.evaluate import JointPlant, TuneResult
 from frfid.tune.step import step_metrics
@@ -171,7 +171,7 @@ def read_joint_plants(
     plants = []
     with open_for_reading(path) as f:
         for k in wanted:
-            name = f"joint{k}"
+            name = joint_group(k)
             model, band = None, None
             if "fit" in f and name in f["fit"]:
                 model, band = _read_model(f["fit"][name], f"{path}: /fit/{name}")
