@@ -14,7 +14,6 @@ Everything here is orchestration; the numerics live in the stage subpackages.
 
 from __future__ import annotations
 
-import threading
 import time
 from pathlib import Path
 from typing import Any
@@ -22,7 +21,7 @@ from typing import Any
 from frfid import defaults
 from frfid.errors import FrfidError
 from frfid.h5check import in_check_session
-from frfid.progress import compile_notice, kernel_state
+from frfid.progress import compile_notice
 from frfid.schema import joint_number
 from frfid.simulate.inputs import has_group
 from frfid.simulate.store import ENVIRONMENTS
@@ -174,54 +173,6 @@ def run_pipeline(
     plan = {name: plan_measurement(name, path, duration_s=duration_s, seed=seed + i,
                                    force=force)
             for i, (name, path) in enumerate(paths.items())}
-    preload = _load_simulator_kernel_in_background()
-    try:
-        return _run_stages(
-            paths, plan, preload, bandwidth_hz=bandwidth_hz, duration_s=duration_s,
-            seed=seed, scenario=scenario, out=out, plot_dir=plot_dir, plots=plots,
-            rate_hz=rate_hz, say=say, progress=progress,
-        )
-    finally:
-        if preload is not None:
-            preload.join()
-
-
-def _load_simulator_kernel_in_background() -> threading.Thread | None:
-    """Load the simulator's kernel from numba's cache while measure, fit and tune run.
-
-    The load (1.2-1.5 s wall alone on the 2-core machine) is mostly LLVM work outside
-    the GIL, so it overlaps the stages before simulate (measured: a Python-bound loop
-    beside it ran no slower). Only a cached kernel is loaded so: a cold one (a compile of
-    about a minute) is left to the simulate stage and its notice. A tiny run (5 ms of the
-    report scenario on the robots' own models) is what loads it; its result is dropped,
-    and nothing it touches is shared with the real runs.
-    """
-    if kernel_state("simulate") != "cached":
-        return None
-
-    def load() -> None:
-        try:
-            from frfid.robots import load_robot
-            from frfid.simulate import load_scenario, run_scenario
-            from frfid.simulate.controllers import models_from_robots
-
-            master, slave = load_robot("master"), load_robot("slave")
-            run_scenario(load_scenario(defaults.SCENARIO), master, slave,
-                         models_from_robots(master, slave), "impedance", duration_s=0.005)
-        except Exception:  # noqa: BLE001 - the simulate stage loads and reports it again
-            pass
-
-    thread = threading.Thread(target=load, name="frfid-simulator-kernel", daemon=True)
-    thread.start()
-    return thread
-
-
-def _run_stages(
-    paths: dict[str, Path], plan: dict[str, tuple[bool, str]],
-    preload: threading.Thread | None, *, bandwidth_hz: float, duration_s: float, seed: int,
-    scenario: str | Path, out: str | Path | None, plot_dir: str | Path | None, plots: bool,
-    rate_hz: float, say: Message, progress: Progress | None,
-) -> dict[str, Any]:
     timing: dict[str, float] = {}
     t0 = time.perf_counter()
     reused: dict[str, bool] = {}
@@ -253,8 +204,6 @@ def _run_stages(
     timing["tune"] = time.perf_counter() - t0
     sub_progress(progress, 0.0, 1.0)(0.55)
     t0 = time.perf_counter()
-    if preload is not None:
-        preload.join()  # the kernel is ready; simulate then says nothing about loading it
     sim = run_simulate(out, SimulateOptions(
         scenario=scenario, environments="both", rate_hz=rate_hz, seed=seed,
         plot_dir=None if plot_dir is None else Path(plot_dir), plots=plots,

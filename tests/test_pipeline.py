@@ -108,10 +108,8 @@ def _raw(path: Path) -> tuple[bytes, str]:
         return f["experiment/joint1/y"][()].tobytes(), str(f.attrs["created"])
 
 
-def test_pipeline_reuses_matching_measurements(tmp_path, scenario, monkeypatch) -> None:
+def test_pipeline_reuses_matching_measurements(tmp_path, scenario) -> None:
     import h5py
-
-    import frfid.pipeline
 
     kw = dict(data_dir=tmp_path, duration_s=DURATION_S, scenario=scenario,
               out=tmp_path / "r.h5", plots=False)
@@ -119,16 +117,7 @@ def test_pipeline_reuses_matching_measurements(tmp_path, scenario, monkeypatch) 
     assert first["reused"] == {"master": False, "slave": False}
     raw = {name: _raw(tmp_path / f"{name}.h5") for name in ("master", "slave")}
     said: list[str] = []
-    # the second run loads the simulator kernel in the background while fit and tune run
-    # (as a fresh process with a cached kernel does): the numbers must not change
-    preloads = []
-    real_preload = frfid.pipeline._load_simulator_kernel_in_background
-    monkeypatch.setattr(frfid.pipeline, "kernel_state", lambda name: "cached")
-    monkeypatch.setattr(frfid.pipeline, "_load_simulator_kernel_in_background",
-                        lambda: preloads.append(real_preload()) or preloads[-1])
     second = run_pipeline(**kw, message=said.append)
-    monkeypatch.undo()
-    assert len(preloads) == 1 and preloads[0] is not None and not preloads[0].is_alive()
     # the same request: both files reused (raw data and creation time untouched), and
     # fit, tune and simulate ran again on them
     assert second["reused"] == {"master": True, "slave": True}
