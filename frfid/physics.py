@@ -87,7 +87,7 @@ def friction_torque(coulomb: np.ndarray, vf: float, qdot: float, i: int) -> floa
     --------
     >>> float(friction_torque(np.array([0.3, 0.0]), 0.01, 1.0, 0))
     0.3
-    >>> abs(friction_torque(np.array([2.0]), 0.01, 0.004, 0) - 2.0 * math.tanh(0.4)) < 1e-15
+    >>> bool(abs(friction_torque(np.array([2.0]), 0.01, 0.004, 0) - 2.0 * math.tanh(0.4)) < 1e-15)
     True
     """
     c = coulomb[i]
