@@ -360,3 +360,41 @@ def test_a_given_limit_is_labelled_by_what_it_is_not_by_a_flag(tuned):
     text = b"".join(files.values()).decode()
     assert export_mod.LIMIT_GIVEN in text and "--limit" not in text
     assert prepare_export(tuned)[0].limit_source == "robot slave joints[].saturation_nm"
+
+
+def test_exported_and_shown_margins_are_the_tuned_loop_margins(tmp_path):
+    """frfid export's margins and frfid show's are TuneRecord.loop_margins: the tuned
+    loop's own LoopMargins (independent: from tune_joint, before any file), NaN (export)
+    and None (show) where the group stores none."""
+    from frfid.fileformat import read_json_attr, write_json_attr
+    from frfid.tune.store import describe_tunes
+
+    path = make_file(tmp_path / "s.h5")
+    results = {r.plant.name: r for r in (tune_joint(p, DesignSpec(4.0))
+                                         for p in read_joint_plants(path))}
+    write_tunes(path, list(results.values()))
+    with h5py.File(path, "r+") as f:  # joint2: no crossover, no lower gain margin stored
+        g = f["tune/joint2"]
+        g.attrs["crossover_hz"] = np.nan
+        gm = read_json_attr(g, "gain_margins")
+        write_json_attr(g, "gain_margins", {**gm, "lower_db": None})
+    exported = {j.name: j.margins for j in prepare_export(path)}
+    shown = describe_tunes(path)
+    for name, r in results.items():
+        m = r.margins
+        want = {"crossover_hz": r.summary()["crossover_hz"],
+                "phase_margin_deg": m.phase_margin_deg,
+                "gain_margin_upper_db": m.gain_margin_upper_db,
+                "gain_margin_lower_db": m.gain_margin_lower_db,
+                "peak_sensitivity_db": m.peak_sensitivity_db,
+                "modulus_margin": m.modulus_margin}
+        if name == "joint2":
+            want.update(crossover_hz=None, gain_margin_lower_db=None)
+        assert set(exported[name]) == set(want), name
+        for key, v in want.items():
+            if v is None:
+                assert np.isnan(exported[name][key]) and shown[name][key] is None, (name, key)
+            else:
+                assert exported[name][key] == pytest.approx(v, rel=1e-12), (name, key)
+                assert shown[name][key] == pytest.approx(v, rel=1e-12), (name, key)
+    assert results["joint1"].margins.gain_margin_upper_db is not None  # a finite value checked

@@ -73,7 +73,8 @@ def test_sampled_loop_metrics_equal_python_controls_simulation() -> None:
     t = np.arange(0.0, step._horizon_s(T), T.dt)
     assert 200 < t.size < 20_000  # a horizon python-control simulates quickly
     _, y_ref = control.step_response(T, t)
-    np.testing.assert_allclose(step._sampled_step(T, t), y_ref, rtol=0, atol=1e-9)
+    poles = np.asarray(control.poles(T))
+    np.testing.assert_allclose(step._sampled_step(T, t, poles), y_ref, rtol=0, atol=1e-9)
     ref, got = control.step_info(T, t), step._info(T)
     assert got["rise_time_s"] == ref["RiseTime"]
     assert got["settling_time_s"] == ref["SettlingTime"]
@@ -86,4 +87,5 @@ def test_unstable_sampled_loop_falls_back_to_python_control() -> None:
     from frfid.tune import step
 
     T = control.tf([1.0], [1.0, -1.5], 1e-3)  # pole at z = 1.5
-    assert step._sampled_step(T, np.arange(0.0, 0.01, 1e-3)) is None
+    t = np.arange(0.0, 0.01, 1e-3)
+    assert step._sampled_step(T, t, np.asarray(control.poles(T))) is None

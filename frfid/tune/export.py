@@ -35,6 +35,7 @@ from frfid.schema import joint_group, joint_groups, joint_number
 from frfid.tune.ccode import CController, antiwindup_sign, c_sources, integrator_section
 from frfid.tune.chain import Chain
 from frfid.tune.sos import METHODS, DiscreteController, discretize_chain
+from frfid.tune.store import finite_or_none
 from frfid.util import attr_text
 
 if TYPE_CHECKING:
@@ -119,22 +120,9 @@ def _robot_limits(robot: str | None, n: int) -> tuple[list[float], str]:
 
 
 def _float(v: Any) -> float:
-    try:
-        return float(v)
-    except (TypeError, ValueError):
-        return float("nan")
-
-
-def _margins(rec: TuneRecord) -> dict[str, float]:
-    gm = rec.gain_margins if isinstance(rec.gain_margins, dict) else {}
-    return {
-        "crossover_hz": _float(rec.crossover_hz),
-        "phase_margin_deg": _float(rec.phase_margin_deg),
-        "gain_margin_upper_db": _float(gm.get("upper_db")),
-        "gain_margin_lower_db": _float(gm.get("lower_db")),
-        "peak_sensitivity_db": _float(rec.peak_sensitivity_db),
-        "modulus_margin": _float(rec.modulus_margin),
-    }
+    """A stored scalar as float, NaN when none is stored (missing, NaN, not a number)."""
+    x = finite_or_none(v)
+    return math.nan if x is None else x
 
 
 def prepare_export(
@@ -220,7 +208,8 @@ def prepare_export(
         except FrfidError as exc:
             raise exc.within(where) from None
         k = int(joint_number(name) or 0)
-        out.append(JointExport(name, chain, d, limits[k - 1], source, _margins(e)))
+        margins = {key: _float(v) for key, v in e.loop_margins().items()}
+        out.append(JointExport(name, chain, d, limits[k - 1], source, margins))
     return out
 
 

@@ -35,9 +35,10 @@ STEP_KEYS = {
 }
 
 
-def _horizon_s(T: control.TransferFunction) -> float:
-    """Long enough for the slowest closed-loop pole to settle (10 time constants)."""
-    poles = np.asarray(control.poles(T))
+def _horizon_s(T: control.TransferFunction, poles: np.ndarray | None = None) -> float:
+    """Long enough for the slowest closed-loop pole to settle (10 time constants);
+    ``poles``: T's poles when the caller has them (computed otherwise)."""
+    poles = np.asarray(control.poles(T)) if poles is None else poles
     if poles.size == 0:
         return 1.0
     if T.isdtime(strict=True):
@@ -46,8 +47,10 @@ def _horizon_s(T: control.TransferFunction) -> float:
     return float(min(max(10.0 / slowest, 0.05), 600.0)) if slowest else 10.0
 
 
-def _sampled_step(T: control.TransferFunction, t: np.ndarray) -> np.ndarray | None:
-    """Step response of a stable SISO discrete T on ``t`` (k dt), or None otherwise.
+def _sampled_step(T: control.TransferFunction, t: np.ndarray,
+                  poles: np.ndarray) -> np.ndarray | None:
+    """Step response of a stable SISO discrete T (``poles``: its poles, in z) on ``t``
+    (k dt), or None otherwise.
 
     python-control simulates a discrete system with scipy's ``dlsim``, a Python loop per
     sample (5 s for a 200 s horizon at 1 kHz); ``scipy.signal.lfilter`` runs the same
@@ -57,7 +60,7 @@ def _sampled_step(T: control.TransferFunction, t: np.ndarray) -> np.ndarray | No
 
     if T.ninputs != 1 or T.noutputs != 1:
         return None
-    if np.any(np.abs(np.asarray(control.poles(T))) >= 1.0):
+    if np.any(np.abs(poles) >= 1.0):
         return None
     num = np.atleast_1d(np.squeeze(np.asarray(T.num[0][0], dtype=float)))
     den = np.atleast_1d(np.squeeze(np.asarray(T.den[0][0], dtype=float)))
@@ -67,9 +70,10 @@ def _sampled_step(T: control.TransferFunction, t: np.ndarray) -> np.ndarray | No
 
 
 def _info(T: control.TransferFunction, n: int = 4000) -> dict[str, Any]:
-    t_end = _horizon_s(T)
+    poles = np.asarray(control.poles(T))  # once: the horizon and the stability check
+    t_end = _horizon_s(T, poles)
     t = np.arange(0.0, t_end, T.dt) if T.isdtime(strict=True) else np.linspace(0, t_end, n)
-    y = _sampled_step(T, t) if T.isdtime(strict=True) else None
+    y = _sampled_step(T, t, poles) if T.isdtime(strict=True) else None
     if y is None:
         info = control.step_info(T, t)
     else:  # the same metrics from the response (yfinal as step_info's own: the DC gain)

@@ -67,6 +67,7 @@ __all__ = [
     "TuneRecord",
     "describe_tunes",
     "existing_tunes",
+    "finite_or_none",
     "loop_margin_fields",
     "read_joint_plants",
     "read_tune_records",
@@ -333,6 +334,27 @@ class TuneRecord:
             params=r.design.params.as_dict(), feasible=bool(r.design.feasible),
             step=step_metrics(r),
         )
+
+    def loop_margins(self) -> dict[str, float | None]:
+        """The loop's stored margins as plain floats, None where none is stored (NaN,
+        missing or not a number): what ``frfid show`` and ``frfid export`` report.
+
+        Returns
+        -------
+        dict
+            ``crossover_hz`` (Hz), ``phase_margin_deg`` (deg), ``gain_margin_upper_db``,
+            ``gain_margin_lower_db``, ``peak_sensitivity_db`` (Ms, dB) and
+            ``modulus_margin`` (1/Ms, linear).
+        """
+        gm = self.gain_margins if isinstance(self.gain_margins, dict) else {}
+        return {
+            "crossover_hz": finite_or_none(self.crossover_hz),
+            "phase_margin_deg": finite_or_none(self.phase_margin_deg),
+            "gain_margin_upper_db": finite_or_none(gm.get("upper_db")),
+            "gain_margin_lower_db": finite_or_none(gm.get("lower_db")),
+            "peak_sensitivity_db": finite_or_none(self.peak_sensitivity_db),
+            "modulus_margin": finite_or_none(self.modulus_margin),
+        }
 
     def as_entry(self) -> dict[str, Any]:
         """The record as :func:`read_tunes` gives it: the file's names as keys (format
@@ -647,13 +669,18 @@ def sos_lines(path: str | Path) -> list[str]:
     return out
 
 
-def _num(value: Any) -> float | None:
-    """A stored scalar as float, NaN/missing as None."""
+def finite_or_none(value: Any) -> float | None:
+    """A stored scalar as float; None when it is missing, not a number, NaN or infinite.
+
+    >>> finite_or_none(np.float64(2.5)), finite_or_none(float("nan")), finite_or_none(None)
+    (2.5, None, None)
+    """
     try:
         v = float(value)
     except (TypeError, ValueError):
         return None
     return v if np.isfinite(v) else None
+
 
 
 def describe_tunes(path: str | Path) -> dict[str, dict[str, Any]]:
@@ -680,26 +707,24 @@ def describe_tunes(path: str | Path) -> dict[str, dict[str, Any]]:
     out: dict[str, dict[str, Any]] = {}
     for name, r in sorted(read_tune_records(path).items(), key=lambda kv: kv[0]):
         params = r.params or {}
-        gm = r.gain_margins
-        dt = _num(r.dt_s)
+        margins = r.loop_margins()
+        dt = finite_or_none(r.dt_s)
         out[name] = {
             "designed_on": r.designed_on or None,
             "origin": r.origin,
             "feasible": r.feasible is not False,
-            "bandwidth_hz": _num(r.bandwidth_hz),
-            "crossover_hz": _num(r.crossover_hz),
-            "phase_margin_deg": _num(r.phase_margin_deg),
-            "phase_margin_target_deg": _num(r.phase_margin_target_deg),
-            "phase_margin_sampled_deg": _num(r.phase_margin_sampled_deg),
-            "gain_margin_upper_db": _num(gm.get("upper_db")),
-            "gain_margin_lower_db": _num(gm.get("lower_db")),
-            "peak_sensitivity_db": _num(r.peak_sensitivity_db),
-            "modulus_margin": _num(r.modulus_margin),
-            "closed_loop_bandwidth_hz": _num(r.closed_loop_bandwidth_hz),
+            "bandwidth_hz": finite_or_none(r.bandwidth_hz),
+            "crossover_hz": margins.pop("crossover_hz"),
+            "phase_margin_deg": margins.pop("phase_margin_deg"),
+            "phase_margin_target_deg": finite_or_none(r.phase_margin_target_deg),
+            "phase_margin_sampled_deg": finite_or_none(r.phase_margin_sampled_deg),
+            **margins,
+            "closed_loop_bandwidth_hz": finite_or_none(r.closed_loop_bandwidth_hz),
             "controller": {
                 "params": {
-                    "k_nm_per_rad": _num(params.get("k")),
-                    **{f"f{key[1:]}_hz": (_num(params.get(key)) or 0.0) / (2 * np.pi)
+                    "k_nm_per_rad": finite_or_none(params.get("k")),
+                    **{f"f{key[1:]}_hz":
+                       (finite_or_none(params.get(key)) or 0.0) / (2 * np.pi)
                        for key in ("wz", "wp", "wi", "wlp") if key in params},
                 },
                 "chain": r.chain.to_dict() if r.chain is not None else None,
