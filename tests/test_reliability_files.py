@@ -20,6 +20,8 @@ from pathlib import Path
 import h5py
 import numpy as np
 import pytest
+from hostile import REPO, file_size_limit, temps
+from hostile import run_code as _run
 
 from frfid.errors import FrfidError
 from frfid.fileformat import (
@@ -30,8 +32,6 @@ from frfid.fileformat import (
     write_new_file,
 )
 
-REPO = Path(__file__).resolve().parents[1]
-
 
 def _fill(f: h5py.File, n: int = 8) -> None:
     f.attrs["format"] = "frfid"
@@ -39,17 +39,6 @@ def _fill(f: h5py.File, n: int = 8) -> None:
     g = f.create_group("frf")
     g["freq"] = np.linspace(1, 4, n)
     g["H"] = np.ones((1, 1, n), complex)
-
-
-def _run(code: str, *args: str, preexec=None, env=None, timeout=60) -> subprocess.CompletedProcess:
-    return subprocess.run(
-        [sys.executable, "-c", textwrap.dedent(code), *args], capture_output=True, text=True,
-        preexec_fn=preexec, env={**os.environ, **(env or {})}, timeout=timeout, cwd=REPO,
-    )
-
-
-def _temps(folder: Path) -> list[Path]:
-    return sorted(p for p in folder.iterdir() if p.name.endswith(".tmp.h5"))
 
 
 # ------------------------------------------------------------------------- identity
@@ -83,7 +72,7 @@ def test_read_only_file_is_refused_and_untouched(tmp_path) -> None:
     with pytest.raises(FrfidError, match="read-only file"):
         write_new_file(path, _fill, force=True)
     assert path.read_bytes() == before
-    assert _temps(tmp_path) == []
+    assert temps(tmp_path) == []
 
 
 def test_update_keeps_owner_and_group(tmp_path) -> None:
@@ -127,7 +116,7 @@ def test_new_file_is_not_landed_over_one_written_meanwhile(tmp_path) -> None:
 
     with pytest.raises(FrfidError, match="written meanwhile"):
         write_new_file(path, fill)
-    assert _temps(tmp_path) == []
+    assert temps(tmp_path) == []
 
 
 # ----------------------------------------------------------------------- full disk
@@ -150,10 +139,6 @@ _BIG_WRITE = """
 """
 
 
-def _limit_file_size() -> None:
-    resource.setrlimit(resource.RLIMIT_FSIZE, (1_000_000, 1_000_000))
-
-
 @pytest.mark.parametrize("how", ["new", "update"])
 def test_full_disk_is_one_line_and_leaves_the_original(tmp_path, how) -> None:
     """RLIMIT_FSIZE (EFBIG, like ``ulimit -f``): no segfault, no temp, original untouched.
@@ -162,12 +147,12 @@ def test_full_disk_is_one_line_and_leaves_the_original(tmp_path, how) -> None:
     the interpreter at exit (exit 139)."""
     path = write_new_file(tmp_path / "a.h5", _fill)
     before = path.read_bytes()
-    r = _run(_BIG_WRITE, how, str(path), preexec=_limit_file_size)
+    r = _run(_BIG_WRITE, how, str(path), preexec=file_size_limit(1_000_000))
     assert r.returncode == 2, (r.returncode, r.stderr[-2000:])
     assert "cannot write" in r.stdout and "EFBIG" in r.stdout and str(path) in r.stdout
     assert "Traceback" not in r.stderr
     assert path.read_bytes() == before
-    assert _temps(tmp_path) == []
+    assert temps(tmp_path) == []
 
 
 def test_guarded_writer_survives_enospc(tmp_path) -> None:
@@ -217,7 +202,7 @@ def test_concurrent_updates_lose_nothing(tmp_path) -> None:
         assert p.wait(timeout=60) == 0, p.stderr.read()
     with h5py.File(path) as f:
         assert all(n in f for n in names)
-    assert _temps(tmp_path) == []
+    assert temps(tmp_path) == []
 
 
 def test_busy_after_the_bounded_wait(tmp_path) -> None:
@@ -273,13 +258,13 @@ def test_signal_during_a_write_removes_the_temp(tmp_path, sig, code) -> None:
     while not ready.exists() and time.monotonic() < deadline and proc.poll() is None:
         time.sleep(0.05)
     assert ready.exists(), proc.stderr.read() if proc.poll() is not None else "not ready"
-    assert len(_temps(tmp_path)) == 1
+    assert len(temps(tmp_path)) == 1
     proc.send_signal(sig)
     assert proc.wait(timeout=20) == code
     err = proc.stderr.read()
     assert "interrupted" in err and "Traceback" not in err
     assert not out.exists()
-    assert _temps(tmp_path) == []
+    assert temps(tmp_path) == []
 
 
 def test_stale_temps_of_dead_processes_are_removed(tmp_path) -> None:

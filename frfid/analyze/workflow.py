@@ -19,7 +19,7 @@ from frfid.analyze.params import (
     transparency_params,
     zwidth_params,
 )
-from frfid.analyze.store import write_group
+from frfid.analyze.store import check_out, write_group
 from frfid.analyze.zwidth import ZWidthResult, wall_joint, zwidth_figure
 from frfid.errors import FrfidError
 from frfid.robots import load_robot
@@ -84,10 +84,13 @@ def run_zwidth(
     Raises
     ------
     FrfidError
-        Bad settings, robot or joint; no stable point in the grid.
+        Bad settings, robot or joint; no stable point in the grid; an ``out`` that
+        the write would refuse (checked before the work, :func:`~frfid.analyze.store.
+        check_out`).
     """
     doc, source = load_params(params)
     p = zwidth_params(doc, source)
+    check_out(out)
     rob = load_robot(robot)
     if rate_hz is not None and not (np.isfinite(rate_hz) and rate_hz > 0):
         raise FrfidError(f"rate_hz {rate_hz}: expected a positive number of Hz",
@@ -305,6 +308,7 @@ def run_transparency(
 
     doc, source = load_params(params)
     p = transparency_params(doc, source)
+    check_out(out)
     inputs = load_models(models, master_path, slave_path)
     tp = linear_two_port(load_scenario(p.scenario), inputs.master, inputs.slave,
                          inputs.models, plant or p.plant)
@@ -374,6 +378,7 @@ def run_delay(
 
     doc, source = load_params(params)
     p = delay_params(doc, source)
+    check_out(out)
     inputs = load_models(models, master_path, slave_path)
     scenario = load_scenario(p.scenario)
     envs = list(p.environments)
