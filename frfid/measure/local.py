@@ -370,28 +370,57 @@ def _fit_blocks(d, z, settings: LocalSettings, line_range, label: str):
         yield keep, G[..., sel], T[..., sel], Q[..., sel], sigma2[..., sel], pd, nsel
 
 
-def _spectra(d, z, settings: LocalSettings, line_range, label: str, axis: int = -1):
+def _spectra(d, z, settings: LocalSettings, line_range, label: str):
     """D (n_exp, K), Z (n_exp, C, K) (DFT / sqrt(N), K = N // 2 + 1 lines; ``top`` the
     last line below Nyquist), the lines to estimate and the window mean of |D|^2 (n_exp,
-    K; valid up to ``top - n``). ``axis``: z's time axis (1: z (n_exp, N, C) gives Z
-    (n_exp, K, C))."""
-    where = f"{label}: " if label else ""
+    K; valid up to ``top - n``)."""
     d = np.asarray(d, dtype=float)
     z = np.asarray(z, dtype=float)
-    n_samples = d.shape[1]
+    top = _check_lines(d.shape[1], settings, label)
+    # X(k) / sqrt(N) (norm="ortho"), every line up to Nyquist (contiguous; the windows
+    # never pass line ``top``)
+    D = sp_fft.rfft(d, axis=-1, workers=fft_workers(), norm="ortho")  # (n_exp, K)
+    Z = sp_fft.rfft(z, axis=-1, workers=fft_workers(), norm="ortho")  # (n_exp, C, K)
+    lines, p_d = _lines(D, top, settings, line_range, label)
+    return D, Z, top, lines, p_d
+
+
+def _kernel_spectra(d, u, y, settings: LocalSettings, line_range, label: str,
+                    order: np.ndarray):
+    """The compiled path's spectra: D (E, K') and Z (E, K', C) = the DFTs of (u, y) along
+    their time axis, experiments in ``order``, only the K' lines up to the last one a
+    window of the lines to estimate reaches (the record is neither concatenated nor
+    transposed; the channels are joined on those lines only). Returns D, Z, top, lines
+    as :func:`_spectra`."""
+    d = np.asarray(d, dtype=float)
+    top = _check_lines(d.shape[1], settings, label)
+    D = sp_fft.rfft(d, axis=-1, workers=fft_workers(), norm="ortho")
+    lines, _ = _lines(D, top, settings, line_range, label)
+    keep = min(int(lines[-1]) + settings.half_widths()[-1], top) + 1
+    parts = [sp_fft.rfft(np.asarray(x, dtype=float), axis=1, workers=fft_workers(),
+                         norm="ortho")[order, :keep] for x in (u, y)]
+    return np.ascontiguousarray(D[order, :keep]), np.concatenate(parts, axis=2), top, lines
+
+
+def _check_lines(n_samples: int, settings: LocalSettings, label: str) -> int:
+    """``top``, the last line below Nyquist; refuses a record without one full window."""
     n = settings.resolved_half_width()
     top = (n_samples - 1) // 2  # last line below Nyquist
-    lo_all, hi_all = n + 1, top - n
-    if hi_all < lo_all:
+    if top - n < n + 1:
+        where = f"{label}: " if label else ""
         raise FrfidError(
             f"{where}record too short for the local bandwidth: {n_samples} samples give"
             f" {top} lines, {settings.method.upper()} with half-width {n} needs at least"
             f" {2 * n + 1} lines besides DC and Nyquist ({2 * (2 * n + 2) + 1} samples)"
         )
-    # X(k) / sqrt(N) (norm="ortho"), every line up to Nyquist (contiguous; the windows
-    # never pass line ``top``)
-    D = sp_fft.rfft(d, axis=-1, workers=fft_workers(), norm="ortho")  # (n_exp, K)
-    Z = sp_fft.rfft(z, axis=axis, workers=fft_workers(), norm="ortho")  # (n_exp, C, K)
+    return top
+
+
+def _lines(D, top: int, settings: LocalSettings, line_range, label: str):
+    """The lines to estimate (those of ``line_range`` with a full window, else every such
+    line with enough excitation power) and the window mean of |D|^2 (n_exp, K)."""
+    n = settings.resolved_half_width()
+    lo_all, hi_all = n + 1, top - n
     p_d = _window_mean(np.abs(D) ** 2, n)  # (n_exp, K), valid for lo_all..hi_all
     if line_range is None:
         lines = np.arange(lo_all, hi_all + 1)
@@ -400,12 +429,13 @@ def _spectra(d, z, settings: LocalSettings, line_range, label: str, axis: int = 
     else:
         lines = np.arange(max(lo_all, int(line_range[0])), min(hi_all, int(line_range[1])) + 1)
     if lines.size == 0:
+        where = f"{label}: " if label else ""
         raise FrfidError(
             f"{where}record too short for the local bandwidth: no line of the band has a full"
             f" window of {2 * n + 1} lines (half-width {n}); use a longer record, a wider"
             " band or a smaller `half_width`"
         )
-    return D, Z, top, lines, p_d
+    return lines, p_d
 
 
 def _blocks(lines: np.ndarray):
@@ -503,23 +533,37 @@ def _lpm_candidates(D, Z, k0: int, k1: int, top: int, settings: LocalSettings):
     return G, T, Q, S2, PD, AV.astype(bool)
 
 
-def _kernel_candidates(D, Z, k0: int, k1: int, top: int, settings: LocalSettings, pool=None):
+def _kernel_candidates(D, Z, k0: int, k1: int, top: int, settings: LocalSettings, pool=None,
+                       buffers: dict | None = None):
     """The compiled kernel's fits of lines k0..k1 from D (E, K) and Z (E, K, C), in its
     line-major layout: G, T, sigma2 (J, E, L, C), the packed covariance QP (J, E, L,
     C (C + 1) / 2), power_d (J, E, L), available (J, L) uint8; the lines split among the
-    threads of ``pool`` (see :func:`_in_threads`) if given."""
+    threads of ``pool`` (see :func:`_in_threads`) if given. ``buffers`` (a dict, empty
+    at first): the outputs are views of arrays kept there from one block to the next
+    (no fresh pages per block); the entries of unavailable windows are then left from
+    the previous block, except sigma2 and available (zeroed), which is all that
+    :func:`frfid.measure.local_kernel._select_closed_loop` reads of them."""
     from frfid.measure.local_kernel import lpm_kernel
 
     ns = settings.half_widths()
     n_exp, C = Z.shape[0], Z.shape[2]
     L = k1 - k0 + 1
     J = len(ns)
-    G = np.zeros((J, n_exp, L, C), complex)
-    T = np.zeros_like(G)
-    QP = np.zeros((J, n_exp, L, C * (C + 1) // 2), complex)
-    S2 = np.zeros((J, n_exp, L, C))
-    PD = np.zeros((J, n_exp, L))
-    AV = np.zeros((J, L), np.uint8)
+    shapes = {"G": ((J, n_exp, L, C), complex), "T": ((J, n_exp, L, C), complex),
+              "QP": ((J, n_exp, L, C * (C + 1) // 2), complex),
+              "S2": ((J, n_exp, L, C), float), "PD": ((J, n_exp, L), float),
+              "AV": ((J, L), np.uint8)}
+    if buffers is None:
+        buffers = {}
+    out = {}
+    for name, (shape, dtype) in shapes.items():
+        size = int(np.prod(shape))
+        if name not in buffers or buffers[name].size < size:
+            buffers[name] = np.zeros(size, dtype)
+        out[name] = buffers[name][:size].reshape(shape)
+    out["S2"].fill(0.0)
+    out["AV"].fill(0)
+    G, T, QP, S2, PD, AV = out.values()
     D, Z, ns = np.ascontiguousarray(D), np.ascontiguousarray(Z), np.asarray(ns, np.int64)
 
     kernel = lpm_kernel()  # compiled here, before any thread calls it
@@ -821,11 +865,8 @@ def local_frf(
     from frfid.jitcache import numba_enabled
 
     if settings.method == "lpm" and numba_enabled():
-        # (exp, N, C), FFT along the time axis; experiments reordered after the FFT (a
-        # gather of the spectra up to the band, not of the record)
-        z = np.concatenate([u, y], axis=2)
         lines, S, PS, coh, H, var, t_u, t_y, nsel = _lpm_closed_loop(
-            d, z, settings, line_range, label, n_in, np.asarray(order))
+            d, u, y, settings, line_range, label, np.asarray(order))
         extras = {"transient_u": t_u, "transient_y": t_y}
         if settings.adaptive:
             extras["half_width_lines"] = nsel.astype(np.int32)
@@ -845,21 +886,20 @@ def local_frf(
     return lines * fs_hz / n_samples, S, PS, coh, H, var, extras
 
 
-def _lpm_closed_loop(d, z, settings: LocalSettings, line_range, label: str, n_in: int,
+def _lpm_closed_loop(d, u, y, settings: LocalSettings, line_range, label: str,
                      order: np.ndarray):
     """LPM then the closed-loop assembly with the compiled kernels: the fits of every
     candidate window (:func:`frfid.measure.local_kernel.lpm_kernel`), then Lepski's
     choice and S, PS, H, coherence, var(H) per line
     (:func:`frfid.measure.local_kernel.select_kernel`): the numbers of
     :func:`_select` and :func:`_closed_loop_block` to rounding, without their stacked
-    numpy temporaries. d (E, N), z (E, N, C) in recording order, ``order`` the experiment
-    exciting input j at position j. Returns lines and the arrays of
-    :func:`_closed_loop_block`."""
+    numpy temporaries. d (E, N), u (E, N, n_in), y (E, N, n_out) in recording order,
+    ``order`` the experiment exciting input j at position j. Returns lines and the
+    arrays of :func:`_closed_loop_block`."""
     from frfid.measure.local_kernel import select_kernel
 
-    D, Z, top, lines, _ = _spectra(d, z, settings, line_range, label, axis=1)
-    if not np.array_equal(order, np.arange(order.size)):
-        D, Z = D[order], Z[order]
+    D, Z, top, lines = _kernel_spectra(d, u, y, settings, line_range, label, order)
+    n_in = u.shape[2]
     n_exp, C = Z.shape[0], Z.shape[2]
     n_out = C - n_in
     F = lines.size
@@ -875,8 +915,9 @@ def _lpm_closed_loop(d, z, settings: LocalSettings, line_range, label: str, n_in
     threads = min(fft_workers(), max(1, lines.size // 1024))
     with ThreadPoolExecutor(threads) if threads > 1 else contextlib.nullcontext() as ex:
         pool = (ex, threads) if threads > 1 else None
+        buffers: dict = {}
         for k0, k1, keep in _blocks(lines):
-            fits = _kernel_candidates(D, Z, k0, k1, top, settings, pool)
+            fits = _kernel_candidates(D, Z, k0, k1, top, settings, pool, buffers)
             sel = (keep - k0).astype(np.int64)
             singular = []
 
@@ -887,7 +928,7 @@ def _lpm_closed_loop(d, z, settings: LocalSettings, line_range, label: str, n_in
 
             _in_threads(assemble, 0, sel.size, pool)
             if any(singular):  # the numpy assembly raises the estimator's one-line error
-                fits = _lpm_candidates(D, Z, k0, k1, top, settings)
+                fits = _lpm_candidates(D, Z.transpose(0, 2, 1), k0, k1, top, settings)
                 _closed_loop_block((keep, *_select(*fits, ns)), n_in, n_out)
             out0 += keep.size
     return lines, S, PS, coh, H, var, t_u, t_y, nsel
