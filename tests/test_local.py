@@ -189,6 +189,70 @@ def test_bad_settings_and_short_records_are_one_line_errors():
 runner = CliRunner()
 
 
+def _multisine_record(periods: int, period: int = 1024, seed: int = 3) -> np.ndarray:
+    """``periods`` periods of a random-phase multisine on lines 4 .. 0.29 ``period`` of its period:
+    the record's DFT is excited on every ``periods``-th line only."""
+    spec = np.zeros(period // 2 + 1, complex)
+    top = period * 300 // 1024
+    spec[4:top] = np.exp(2j * np.pi * np.random.default_rng(seed).random(top - 4))
+    return np.tile(np.fft.irfft(spec, period), periods)
+
+
+def test_sparse_multisine_grid_is_refused_naming_welch():
+    """A record of 4 whole periods is excited on every 4th line only: most local windows
+    hold fewer excited lines than unknowns (the fit's answer would depend on the pivot
+    order), so LPM and LRM refuse it, naming the estimator to use. A multisine record of
+    one period excites every line of the band: accepted, and LPM recovers the loop's
+    exact H."""
+    band = (20.0, 250.0)
+    d = _multisine_record(4)
+    u, y = _closed_loop(d)
+    for method in ("lpm", "lrm"):
+        with pytest.raises(FrfidError, match=r"leaves 7\d% of the lines.*--estimator welch"):
+            estimate_frf(d[None], u[None, :, None], y[None, :, None], FS, method=method,
+                         band_hz=band)
+    with pytest.raises(FrfidError, match="sparse grid"):
+        local_fit(d[None], np.stack([u, y])[None], LocalSettings("lpm", half_width=8))
+    one = np.tile(_multisine_record(1, period=8192), 3)  # the last period: every line
+    u1, y1 = _closed_loop(one)
+    d1, u1, y1 = one[-8192:], u1[-8192:], y1[-8192:]
+    frf = estimate_frf(d1[None], u1[None, :, None], y1[None, :, None], FS, method="lpm",
+                       band_hz=band)
+    err = np.abs(frf.H[0, 0] / _freqz(_loop()["H"], frf.freq_hz) - 1)
+    # measured: median 2.4e-8, worst 1.5e-5 (24 Hz: the local polynomial's own bias)
+    assert np.median(err) < 1e-7 and np.max(err) < 1e-4, (np.median(err), np.max(err))
+
+
+def _shared_data():
+    import os
+    from pathlib import Path
+
+    env = os.environ.get("FRFID_SHARED_DATA")
+    return Path(env) if env else Path(__file__).resolve().parents[1].parent / "shared" / "data"
+
+
+F16 = _shared_data() / "F16Data_FullMSine_Level1.mat"
+
+
+@pytest.mark.skipif(not F16.is_file(), reason=f"F-16 record not found at {F16}")
+def test_f16_multisine_read_as_a_record_is_refused_by_lpm(tmp_path):
+    """The F-16 GVT multisine (Noel & Schoukens 2017; every 9th line of the 9-period
+    record excited) imported without declaring its period: LPM refuses it in one line
+    naming Welch's periodic route, and writes no file; that route takes it."""
+    out = tmp_path / "f16.h5"
+    base = ["measure", "--from", str(F16), "--excitation", "Voltage", "--input", "Force",
+            "--output", "Acceleration[1]", "--out", str(out)]
+    line = _user_error(runner.invoke(app, [*base, "--estimator", "lpm"]), "89% of the lines",
+                       "--estimator welch", "--excitation-kind multisine")
+    assert "F16Data_FullMSine_Level1.mat" in line
+    assert not out.exists()
+    res = runner.invoke(app, [*base, "--excitation-kind", "multisine",
+                              "--period", str(8192 / 400)])
+    assert res.exit_code == 0, res.stderr
+
+
+
+
 def test_cli_lpm_file_then_fit_and_tune(tmp_path):
     """--estimator lpm writes the usual /frf plus the transients; fit and tune run on it."""
     out = tmp_path / "s.h5"

@@ -110,6 +110,18 @@ DEFAULT_HALF_WIDTH = {"lpm": 4, "lrm": 32}
 # 0.55-0.72x (8 lines) and 0.55-0.72x (32, but the master's joint 3 mode error 0.39 %
 # against 0.24 % with 8), seeds 1-2.
 ADAPTIVE_HALF_WIDTHS = (4, 8, 16, 32, 64)
+# A sparse excitation grid (a multisine exciting every P-th line, P >= 2, or a random
+# subset of lines): most windows hold fewer excited lines than unknowns and the local
+# fit's answer depends on the pivot order (F-16 multisine, every 9th line: ~10 % of the
+# excited lines ~100 % off). Refused when, among the lines to estimate whose window has
+# at least SPARSE_SIGNIFICANT of the largest window power, more than SPARSE_FRACTION
+# carry less than SPARSE_LINE_POWER of their own window's mean |D|^2 (narrowest window).
+# Noise excitation: |D|^2 / window mean is ~exponential, 0.1 % of the lines below 1e-3
+# (measured: 0.09 % over 37k lines); every P-th line: (P - 1) / P of them (F-16 Voltage
+# and Force: 88.9 %, their unexcited lines 1e-10 and 1e-8 of the excited ones).
+SPARSE_LINE_POWER = 1e-3
+SPARSE_FRACTION = 0.25
+SPARSE_SIGNIFICANT = 1e-3
 ADAPTIVE_KAPPA = 2.5
 NOISE_SMOOTH_LINES = 8
 
@@ -435,7 +447,42 @@ def _lines(D, top: int, settings: LocalSettings, line_range, label: str):
             f" window of {2 * n + 1} lines (half-width {n}); use a longer record, a wider"
             " band or a smaller `half_width`"
         )
+    _refuse_sparse_grid(np.abs(D[:, lines]) ** 2, p_d[:, lines], settings, label)
     return lines, p_d
+
+
+def _refuse_sparse_grid(power, window_power, settings: LocalSettings, label: str) -> None:
+    """Refuse an excitation that leaves most lines of the band unexcited (a multisine on a
+    sparse grid): ``power`` |D(k)|^2 and ``window_power`` its window mean (narrowest
+    window), (n_exp, F) on the lines to estimate. See ``SPARSE_FRACTION``.
+
+    Examples
+    --------
+    >>> flat = np.ones((1, 90))
+    >>> _refuse_sparse_grid(flat, flat, LocalSettings("lpm"), "")  # every line excited
+    >>> sparse = np.where(np.arange(90) % 3 == 0, 3.0, 1e-12)[None]
+    >>> _refuse_sparse_grid(sparse, np.ones((1, 90)), LocalSettings("lpm"), "rec")
+    ... # doctest: +ELLIPSIS
+    Traceback (most recent call last):
+    ...
+    frfid.errors.FrfidError: rec: the excitation leaves 67% of the lines ... unexcited ...
+    """
+    for e in range(power.shape[0]):
+        significant = window_power[e] >= SPARSE_SIGNIFICANT * window_power[e].max()
+        if not significant.any():
+            continue
+        weak = power[e, significant] < SPARSE_LINE_POWER * window_power[e, significant]
+        share = float(weak.mean())
+        if share > SPARSE_FRACTION:
+            where = f"{label}: " if label else ""
+            raise FrfidError(
+                f"{where}the excitation leaves {share:.0%} of the lines of the band unexcited"
+                f" (below {SPARSE_LINE_POWER:g} of their window's mean power; experiment"
+                f" {e + 1}): a multisine on a sparse grid, where {settings.method.upper()}'s"
+                " local fit is rank-deficient; use --estimator welch with"
+                " --excitation-kind multisine --period <s> (periods averaged on the excited"
+                " lines)"
+            )
 
 
 def _blocks(lines: np.ndarray):
