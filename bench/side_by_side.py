@@ -245,7 +245,7 @@ def compare(stage: str, now: list[dict], old: list[dict], noise: float) -> list[
         base = any(r[task][1] for r in now + old if task in r)
         name = f"{stage}: {task}" + (" [same code]" if base else "")
         if not a or not b:
-            lines.append(f"{name[:48]:48s} {_s(a):>9s} {_s(b):>9s}   no counterpart "
+            lines.append(f"{name[:60]:60s} {_s(a):>9s} {_s(b):>9s}   no counterpart "
                          f"(only in {'now' if a else 'REV'})")
             continue
         best_a, best_b = min(a), min(b)
@@ -254,7 +254,7 @@ def compare(stage: str, now: list[dict], old: list[dict], noise: float) -> list[
         bar = max(noise, spread)
         verdict = ("SLOWER" if ratio - 1 > bar else "faster" if 1 - ratio > bar
                    else "same within noise")
-        lines.append(f"{name[:48]:48s} {best_a:9.4g} {best_b:9.4g} {ratio:7.3f} "
+        lines.append(f"{name[:60]:60s} {best_a:9.4g} {best_b:9.4g} {ratio:7.3f} "
                      f"{spread:6.1%}  {verdict}")
     return lines
 
@@ -287,31 +287,40 @@ def main(argv: list[str]) -> int:
     logs = workdir / "logs"
     logs.mkdir(exist_ok=True)
     results: dict[str, tuple[list[dict], list[dict]]] = {s: ([], []) for s in both}
-    t_start = time.perf_counter()
+    t_start, load0 = time.perf_counter(), os.getloadavg()
+    failed: dict[str, str] = {}
     for stage in both:
-        for k in range(rounds):
-            for tree, store in ((now, results[stage][0]), (old, results[stage][1])):
-                tag = "now" if tree is now else rev
-                out, wall = run_stage(tree, stage, flags, logs / f"{stage}-{tag}-{k + 1}.txt")
-                store.append(timings(stage, out))
-                print(f"  {stage} round {k + 1}/{rounds} {tag}: {wall:.1f} s", file=sys.stderr,
-                      flush=True)
+        for k in range(rounds * 2):
+            tree, store = (now, results[stage][0]) if k % 2 == 0 else (old, results[stage][1])
+            tag = "now" if tree is now else rev
+            try:
+                out, wall = run_stage(tree, stage, flags, logs / f"{stage}-{tag}-{k // 2 + 1}.txt")
+            except RuntimeError as exc:  # the other stages still run
+                failed[stage] = str(exc)
+                break
+            store.append(timings(stage, out))
+            print(f"  {stage} round {k // 2 + 1}/{rounds} {tag}: {wall:.1f} s", file=sys.stderr,
+                  flush=True)
     load = os.getloadavg()
     print(f"frfid {now.label} vs frfid {rev} ({_git('rev-parse', '--short', rev)}): "
           f"{rounds} interleaved rounds, flags {' '.join(flags) or '(none)'}, "
-          f"{time.perf_counter() - t_start:.0f} s, load at the end {load[0]:.2f} {load[1]:.2f}"
-          f" {load[2]:.2f}")
-    print(f"{'task':48s} {'now s':>9s} {'REV s':>9s} {'now/REV':>7s} {'spread':>6s}  verdict")
+          f"{time.perf_counter() - t_start:.0f} s; load average (1, 5, 15 min) at the start "
+          f"{load0[0]:.2f} {load0[1]:.2f} {load0[2]:.2f}, at the end {load[0]:.2f} "
+          f"{load[1]:.2f} {load[2]:.2f}")
+    print(f"{'task':60s} {'now s':>9s} {'REV s':>9s} {'now/REV':>7s} {'spread':>6s}  verdict")
     for stage in both:
-        print("\n".join(compare(stage, *results[stage], noise)))
+        if stage in failed:
+            print(f"{'stage ' + stage:60s} FAILED: {failed[stage]}")
+        else:
+            print("\n".join(compare(stage, *results[stage], noise)))
     for stage in wanted:
         if stage not in both:
-            print(f"{'stage ' + stage:48s} no counterpart (bench_{stage}.py only in "
+            print(f"{'stage ' + stage:60s} no counterpart (bench_{stage}.py only in "
                   f"{'now' if stage in now.stages else rev})")
     print(f"best of the rounds per tree; spread = slowest/fastest round - 1 (worse tree); "
           f"SLOWER/faster when now/REV - 1 is beyond max({noise:g}, spread); "
           f"[same code]: a baseline both trees run alike (its ratio is the noise)")
-    return 0
+    return 1 if failed else 0
 
 
 if __name__ == "__main__":
