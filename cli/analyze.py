@@ -19,9 +19,12 @@ __all__ = ["register"]
 _PARAMS_HELP = ("Analysis settings (TOML); default the built-in analyze/default.toml "
                 "(docs/ANALYZE.md).")
 _OUT_HELP = "Results file (HDF5); the analysis' group is replaced, others are kept."
-_WORKERS_HELP = ("Local worker processes for the independent simulations; default the CPUs "
-                 "available (at most one per task), 1 runs in this process. The results do "
-                 "not depend on it.")
+_WORKERS_HELP = ("Local worker processes for the independent simulations; 1 runs in this "
+                 "process. Default: chosen by measurement: the cheapest task runs here, and "
+                 "the others go to a pool of the CPUs available (at most one per task) only "
+                 "if their estimated time here is long enough to pay for the pool's start "
+                 "(~7 s): the delay study gets a pool, the default zwidth study does not. The "
+                 "results do not depend on it.")
 _SCHEDULER_HELP = ("Run on a Dask cluster: the scheduler's address, tcp://host:port "
                    "(pip install \"frfid[cluster]\"), as frfid sweep --scheduler.")
 _TIMEOUT_HELP = "Seconds to wait for the Dask scheduler to answer."

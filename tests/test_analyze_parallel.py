@@ -90,18 +90,48 @@ def test_delay_on_two_workers_is_the_serial_study_bit_for_bit(tmp_path):
     assert [r["round_trip_s"] for r in reps[2]["grid"]["wave"]["holonomic"]] == [0.3]
 
 
-def test_zwidth_grid_split_across_workers_is_the_vectorised_bisection(tmp_path):
+def _direct_zwidth(params, joint):
+    p = zwidth_params(*load_params(params))
+    wall = wall_joint(load_robot("master"), joint - 1, flex=p.flexible_mode,
+                      friction=p.friction, quantisation=p.quantisation, saturation=p.saturation)
+    return zwidth(wall, p.settings).to_dict()
+
+
+def test_zwidth_grid_split_across_workers_is_the_vectorised_bisection(tmp_path, monkeypatch):
+    """The default worker count, with a pool start taken as free and 2 CPUs: the probe
+    task runs here, the other parts of the grid on 2 workers; the same numbers as one
+    vectorised bisection."""
+    import frfid.analyze.parallel as parallel
+    import frfid.sweep.execute
+
     params = tmp_path / "p.toml"
     params.write_text(ZWIDTH)
     assert zwidth_chunks(3, 1, 2) == 3  # with 2 workers each B is a task of its own
+    monkeypatch.setattr(frfid.sweep.execute, "default_workers", lambda: 2)
+    monkeypatch.setattr(parallel, "POOL_START_S", 0.0)
+    said = []
     rep = run_zwidth("master", params, joints=[2], out=tmp_path / "z.h5", plots=False,
-                     workers=2)
-    p = zwidth_params(*load_params(params))
-    wall = wall_joint(load_robot("master"), 1, flex=p.flexible_mode, friction=p.friction,
-                      quantisation=p.quantisation, saturation=p.saturation)
-    direct = zwidth(wall, p.settings).to_dict()
-    assert json.dumps(rep["results"]) == json.dumps([direct])
+                     message=said.append)
+    assert any("the other 2 tasks" in s and "starting 2 workers" in s for s in said), said
+    assert any("on process-pool" in s for s in said), said
+    assert json.dumps(rep["results"]) == json.dumps([_direct_zwidth(params, 2)])
     assert rep["min_ratio_to_passive"]["1000"] >= 1.0  # Colgate's line (sufficient)
+
+
+def test_default_workers_run_a_short_study_here(tmp_path, monkeypatch):
+    """Tasks whose estimated serial time is below what a pool start costs run in this
+    process (the default zwidth study: ~3 s of simulation against ~7 s to start 2
+    workers, docs/ANALYZE.md); the numbers are the serial ones."""
+    import frfid.sweep.execute
+
+    params = tmp_path / "p.toml"
+    params.write_text(ZWIDTH)
+    monkeypatch.setattr(frfid.sweep.execute, "default_workers", lambda: 2)
+    said = []
+    rep = run_zwidth("master", params, joints=[1], out=tmp_path / "z.h5", plots=False,
+                     message=said.append)
+    assert any("no pool" in s for s in said) and not any("process-pool" in s for s in said)
+    assert json.dumps(rep["results"]) == json.dumps([_direct_zwidth(params, 1)])
 
 
 def test_bad_workers_is_one_line_exit_2(tmp_path):

@@ -33,17 +33,27 @@ import numpy as np
 from frfid.errors import FrfidError
 
 __all__ = [
+    "POOL_START_S",
     "DelayContext",
     "ZWidthContext",
     "delay_task",
     "delay_warm_up",
     "run_tasks",
     "zwidth_chunks",
+    "zwidth_cost",
     "zwidth_task",
     "zwidth_warm_up",
 ]
 
 _LOST = "nothing was written: run the analysis again"
+
+#: Seconds a local pool of 2 takes before its first result: the forkserver imports
+#: numpy, scipy, numba and python-control, each worker unpickles the inputs and loads
+#: the numba kernel. Measured on the idle 2-core machine (16 Dec 2026, 22:56 UTC):
+#: ``frfid analyze delay`` 34.3 s on 1 worker, 23.4 s on 2 (23.4 - 34.3 / 2 = 6.3 s);
+#: zwidth, ~3 s of simulation, 13.3 s on 1 and 15.1 s on 2. A loaded machine takes
+#: longer (~11 s at load 4, a no-op task) but its simulations too, in proportion.
+POOL_START_S = 7.0
 
 
 @dataclass
@@ -162,8 +172,56 @@ def zwidth_chunks(n_damping: int, n_pairs: int, workers: int) -> int:
     return max(1, min(n_damping, math.ceil(4 * workers / max(n_pairs, 1))))
 
 
+def zwidth_cost(settings: Any, n_damping: int) -> float:
+    """Plant substeps one bisection step of ``n_damping`` walls simulates (the relative
+    cost of a zwidth task: at low rates the substeps, not the samples, set it).
+
+    Examples
+    --------
+    >>> from frfid.analyze.zwidth import ZWidthSettings
+    >>> [zwidth_cost(ZWidthSettings(rate_hz=r, duration_s=1.0), 1) for r in (250, 1000, 4000)]
+    [2000.0, 2000.0, 4000.0]
+    """
+    substeps = max(1, math.ceil(1.0 / settings.rate_hz / settings.max_substep_s - 1e-9))
+    return float(settings.duration_s * settings.rate_hz * substeps * n_damping)
+
+
+def _auto(ctx: Any, tasks: Sequence[dict[str, Any]], weights: Sequence[float],
+          workers: int, on_rows: Callable, job: dict[str, Any],
+          message: Callable[[str], None] | None) -> tuple[dict[str, Any], list[int]]:
+    """The default: time the cheapest task here, then run the others on ``workers``
+    processes only if their estimated serial time exceeds what the pool saves it.
+
+    With n workers the pool saves (1 - 1/n) of the serial time S and costs its start,
+    :data:`POOL_START_S`: worth it when S > POOL_START_S n / (n - 1) (14 s for 2).
+
+    Returns
+    -------
+    info : dict
+        The executor's of the remaining tasks, plus ``probe_s`` and ``estimate_s``.
+    order : list of int
+        The task ids in the order they were handed over.
+    """
+    from frfid.sweep.execute import execute
+
+    probe = min(range(len(tasks)), key=lambda i: weights[i])
+    t0 = time.perf_counter()
+    first = execute(ctx, [[(probe, tasks[probe])]], on_rows, workers=1, **job)
+    probe_s = max(time.perf_counter() - t0 - first["warm_up_s"], 0.0)
+    rest = [i for i in range(len(tasks)) if i != probe]
+    estimate = probe_s / max(weights[probe], 1e-12) * sum(weights[i] for i in rest)
+    n = workers if estimate > POOL_START_S * workers / (workers - 1) else 1
+    if message is not None:
+        message(f"the other {len(rest)} tasks: ~{estimate:.1f} s in this process (one took "
+                f"{probe_s:.2f} s); {'starting ' + str(n) + ' workers' if n > 1 else 'no pool'}"
+                f" (a pool takes ~{POOL_START_S:g} s to start; --workers N to choose)")
+    info = execute(ctx, [[(i, tasks[i])] for i in rest], on_rows, workers=n, **job)
+    return {**info, "probe_s": probe_s, "estimate_s": estimate}, [probe, *rest]
+
+
 def run_tasks(ctx: Any, tasks: Sequence[dict[str, Any]], run: Callable, warm: Callable,
-              weights: Sequence[float], *, workers: int = 1, scheduler: str | None = None,
+              weights: Sequence[float], *, workers: int | None = 1,
+              scheduler: str | None = None,
               timeout_s: float = 10.0, progress: Callable[[float], None] | None = None,
               message: Callable[[str], None] | None = None) -> tuple[list[Any], dict]:
     """Run ``tasks`` (one batch each) on the sweep's executors; values in task order.
@@ -177,8 +235,11 @@ def run_tasks(ctx: Any, tasks: Sequence[dict[str, Any]], run: Callable, warm: Ca
         :func:`delay_task` / :func:`delay_warm_up` or the zwidth pair.
     weights : sequence of float
         Relative cost of each task (its share of the progress bar).
-    workers : int
-        Local processes (1: this process).
+    workers : int or None
+        Local processes (1: this process); None chooses by measurement: the cheapest
+        task (by ``weights``) runs here first, and the others go to a pool of the CPUs
+        available (at most one per task) only if their serial time, estimated from it,
+        is long enough to pay for the pool's start (:func:`_auto`).
     scheduler : str, optional
         A Dask scheduler's address, ``tcp://host:port``.
     timeout_s : float
@@ -198,7 +259,7 @@ def run_tasks(ctx: Any, tasks: Sequence[dict[str, Any]], run: Callable, warm: Ca
     FrfidError
         A task's error (the first in task order), or the executor's.
     """
-    from frfid.sweep.execute import execute
+    from frfid.sweep.execute import default_workers, execute
 
     rows: dict[int, dict[str, Any]] = {}
     total = float(sum(weights)) or 1.0
@@ -212,9 +273,14 @@ def run_tasks(ctx: Any, tasks: Sequence[dict[str, Any]], run: Callable, warm: Ca
             progress(done[0] / total)
 
     t0 = time.perf_counter()
-    info = execute(ctx, [[(i, t)] for i, t in enumerate(tasks)], on_rows, workers=workers,
-                   scheduler=scheduler, timeout_s=timeout_s, message=message, run=run,
-                   warm=warm, lost=_LOST)
+    job = {"message": message, "run": run, "warm": warm, "lost": _LOST}
+    n_auto = 1 if workers is not None or scheduler else min(default_workers(), len(tasks))
+    if n_auto > 1:
+        info, _ = _auto(ctx, tasks, weights, n_auto, on_rows, job, message)
+    else:
+        info = execute(ctx, [[(i, t)] for i, t in enumerate(tasks)], on_rows,
+                       workers=workers or 1, scheduler=scheduler, timeout_s=timeout_s,
+                       **job)
     wall = time.perf_counter() - t0
     ordered = [rows[i] for i in range(len(tasks))]
     for row in ordered:

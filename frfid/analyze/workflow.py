@@ -69,10 +69,12 @@ def run_zwidth(
     progress : callable, optional
     workers, scheduler, timeout_s, message
         Where the bisections run (:mod:`frfid.analyze.parallel`): ``workers`` local
-        processes (default :func:`frfid.sweep.execute.default_workers`, the CPUs this
-        process may use, at most one per task; 1: this process) or the Dask scheduler
-        at ``scheduler`` (``tcp://host:port``, ``timeout_s`` to answer); ``message``
-        gets one-line notes. The results do not depend on it.
+        processes (1: this process; default chosen by measurement: the cheapest task
+        runs here, and the others on a pool of the CPUs this process may use, at most
+        one per task, only if their estimated serial time pays for the pool's start,
+        :func:`~frfid.analyze.parallel.run_tasks`) or the Dask scheduler at
+        ``scheduler`` (``tcp://host:port``, ``timeout_s`` to answer); ``message`` gets
+        one-line notes. The results do not depend on it.
 
     Returns
     -------
@@ -156,6 +158,12 @@ def _n_workers(workers: int | None, scheduler: str | None, n_tasks: int) -> int:
     return max(1, min(workers or default_workers(), n_tasks))
 
 
+def _chosen(workers: int | None, scheduler: str | None, n: int) -> int | None:
+    """What :func:`~frfid.analyze.parallel.run_tasks` gets: ``n``, or None (it chooses
+    by measurement) when neither ``workers`` nor ``scheduler`` is given and n > 1."""
+    return None if workers is None and scheduler is None and n > 1 else n
+
+
 def _zwidth_results(walls: list[Any], settings: Any, rates: list[float],
                     workers: int | None, scheduler: str | None, timeout_s: float,
                     progress: Progress | None,
@@ -167,6 +175,7 @@ def _zwidth_results(walls: list[Any], settings: Any, rates: list[float],
         ZWidthContext,
         run_tasks,
         zwidth_chunks,
+        zwidth_cost,
         zwidth_task,
         zwidth_warm_up,
     )
@@ -180,14 +189,12 @@ def _zwidth_results(walls: list[Any], settings: Any, rates: list[float],
     tasks = [{"rate_hz": rate, "wall": wi, "damping": part.tolist(), "pair": k}
              for k, (rate, wi) in enumerate(pairs)
              for part in np.array_split(damping, parts)]
-    # a sample costs about the same at every rate: the long tasks (high rate) first
-    order = sorted(range(len(tasks)), key=lambda i: -tasks[i]["rate_hz"] * len(
-        tasks[i]["damping"]))
+    cost = [zwidth_cost(per_rate[t["rate_hz"]], len(t["damping"])) for t in tasks]
+    order = sorted(range(len(tasks)), key=lambda i: -cost[i])  # the long tasks first
     values, _ = run_tasks(ZWidthContext(list(walls), per_rate), [tasks[i] for i in order],
-                          zwidth_task, zwidth_warm_up,
-                          [tasks[i]["rate_hz"] * len(tasks[i]["damping"]) for i in order],
-                          workers=n, scheduler=scheduler, timeout_s=timeout_s,
-                          progress=progress, message=message)
+                          zwidth_task, zwidth_warm_up, [cost[i] for i in order],
+                          workers=_chosen(workers, scheduler, n), scheduler=scheduler,
+                          timeout_s=timeout_s, progress=progress, message=message)
     by_pair: dict[int, list[np.ndarray]] = {k: [] for k in range(len(pairs))}
     for i, value in sorted(zip(order, values, strict=True), key=lambda iv: iv[0]):
         by_pair[tasks[i]["pair"]].append(value)
@@ -223,8 +230,9 @@ def _delay_tasks_run(p: Any, inputs: Any, scenario: Any, plots: bool, workers: i
     tasks, weights = _delay_tasks(p, plots)
     ctx = DelayContext(scenario, inputs.master, inputs.slave, inputs.models,
                        tuple(p.environments))
+    n = _n_workers(workers, scheduler, len(tasks))
     values, _ = run_tasks(ctx, tasks, delay_task, delay_warm_up, weights,
-                          workers=_n_workers(workers, scheduler, len(tasks)),
+                          workers=_chosen(workers, scheduler, n),
                           scheduler=scheduler, timeout_s=timeout_s, progress=progress,
                           message=message)
     envs = list(p.environments)
