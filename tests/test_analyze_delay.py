@@ -115,6 +115,43 @@ def test_cli_delay_bad_params_exit_2(tmp_path):
         assert not (tmp_path / "a.h5").exists()
 
 
+@pytest.mark.parametrize(("params", "scenario", "fragments"), [
+    ({"passivity_round_trip_s": "-0.1"}, None,
+     ("p.toml", "delay.passivity_round_trip_s", "-0.1")),
+    ({"grid_round_trip_s": "[0.2, -0.2]"}, None, ("p.toml", "delay.grid_round_trip_s")),
+    ({}, "loss = 1.0", ("bad.toml", "channel.loss", "a probability in [0, 1)")),
+    ({}, "delay_s = -0.05", ("bad.toml", "channel.delay_s")),
+    ({}, 'architecture = "position-position"\npassivity = "tdpa"',
+     ("bad.toml", "channel.architecture", "position-force", "'tdpa'")),
+])
+def test_cli_delay_bad_input_is_one_line_before_any_run(tmp_path, monkeypatch, params,
+                                                        scenario, fragments):
+    """Issue 16 item 6 through ``frfid analyze delay``: a negative round trip in the
+    settings, and a scenario whose [channel] has a loss probability outside [0, 1), a
+    negative delay or passivity control on another architecture: one line, exit 2,
+    before any simulation, no results file."""
+    from test_channel_engine import _report_text
+
+    import frfid.analyze.workflow as workflow
+
+    def boom(*a, **k):
+        raise AssertionError("the study ran before its inputs were checked")
+
+    monkeypatch.setattr(workflow, "_delay_tasks_run", boom)
+    text = DELAY_PARAMS
+    for key, value in params.items():
+        text = "\n".join(f"{key} = {value}" if line.startswith(key + " ") else line
+                         for line in text.splitlines())
+    if scenario is not None:
+        (tmp_path / "bad.toml").write_text(_report_text(f"\n[channel]\n{scenario}\n"))
+        text = text.replace('scenario = "report"', f'scenario = "{tmp_path / "bad.toml"}"')
+    (tmp_path / "p.toml").write_text(text)
+    r = CliRunner().invoke(app, ["analyze", "delay", "--models", "robots", "--params",
+                                 str(tmp_path / "p.toml"), "--out", str(tmp_path / "a.h5")])
+    assert_user_error(r, *fragments)
+    assert not (tmp_path / "a.h5").exists()
+
+
 def test_delay_table_rows():
     from rich.console import Console
     from rich.table import Table

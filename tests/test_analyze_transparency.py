@@ -144,7 +144,13 @@ def test_hybrid_algebra_against_known_cases():
     assert llewellyn_eta(np.array([[2.0, 1.0], [-1.0, 0.0]], complex)) == pytest.approx(1.0)
 
 
-def test_cli_transparency_json_and_figure(tmp_path):
+def test_cli_transparency_json_and_figure(tmp_path, two_port):
+    """The CLI's numbers are the library's: ``--json`` and the file's H equal
+    :func:`transparency` of the same two-port (the module's fixture, built from the
+    same robots, models and scenario) on the default grid, exactly."""
+    from frfid.analyze.params import load_params, transparency_params
+    from frfid.describe import strict_json
+
     out = tmp_path / "a.h5"
     r = CliRunner().invoke(app, ["analyze", "transparency", "--models", "robots",
                                  "--out", str(out), "--json"])
@@ -152,7 +158,10 @@ def test_cli_transparency_json_and_figure(tmp_path):
     rep = json.loads(r.stdout)
     assert rep["summary"]["at"][0]["zt_over_ze_db"] == pytest.approx(0.0, abs=0.1)
     assert (tmp_path / "analyze_plots" / "transparency.png").is_file()
+    lib = transparency(two_port, transparency_params(*load_params()).freq_hz)
+    assert rep["summary"] == strict_json(lib.summary())
     import h5py
 
     with h5py.File(out) as f:
         assert f["transparency/H"].shape[1:] == (2, 2)
+        np.testing.assert_array_equal(f["transparency/H"][()], lib.H)

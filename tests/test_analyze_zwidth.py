@@ -128,6 +128,12 @@ def test_cli_zwidth_json_file_and_figure(tmp_path):
     with h5py.File(out) as f:
         np.testing.assert_allclose(f["zwidth/master/rate_1000hz/joint1/k_boundary"][()],
                                    rep["results"][0]["k_boundary_n_m_per_rad"])
+    # the CLI's numbers are the library's: zwidth() on the same joint and settings
+    p = zwidth_params(*load_params(params))
+    wall = wall_joint(load_robot("master"), 0, flex=p.flexible_mode, friction=p.friction,
+                      quantisation=p.quantisation, saturation=p.saturation)
+    lib = [zwidth(wall, replace(p.settings, rate_hz=rate)).to_dict() for rate in (1e3, 4e3)]
+    assert rep["results"] == json.loads(json.dumps(lib))
 
 
 def test_cli_zwidth_no_stable_point_is_one_line_exit_2(tmp_path):

@@ -387,8 +387,8 @@ def run_delay(
     doc, source = load_params(params)
     p = delay_params(doc, source)
     check_out(out)
-    inputs = load_models(models, master_path, slave_path)
     scenario = load_scenario(p.scenario)
+    inputs = load_models(models, master_path, slave_path)
     envs = list(p.environments)
     plain, passive, grid, zero = _delay_tasks_run(
         p, inputs, scenario, plots, workers, scheduler, timeout_s, progress, message)
