@@ -84,6 +84,9 @@ def test_cli_delay_json(tmp_path):
     rep = json.loads(r.stdout)
     plain = rep["plain"]["holonomic"]
     assert 0.0 < plain["stable_round_trip_s"] < plain["unstable_round_trip_s"] <= 0.4
+    # docs/SIMULATE.md's default (5 ms) bisection, 197 ms stable and 200 ms not, lies in
+    # this coarse (100 ms) bracket
+    assert plain["stable_round_trip_s"] <= 0.197 < 0.1996 <= plain["unstable_round_trip_s"]
     assert plain["largest_stable"]["round_trip_s"] == plain["stable_round_trip_s"]
     assert plain["largest_stable"]["stable"]
     for control in ("tdpa", "wave"):
