@@ -242,3 +242,34 @@ def test_an_output_the_write_would_refuse_is_refused_before_the_work(made, tmp_p
         r = CliRunner().invoke(app, _args(made.params, out))
         assert_user_error(r, str(out), text)
         assert before is None or out.read_bytes() == before
+
+
+def test_a_figure_that_cannot_be_written_is_one_line_and_no_half_png(made, tmp_path,
+                                                                      monkeypatch):
+    """The disk fills up while the PNG is written (its first bytes written, then EFBIG):
+    one line naming the PNG and saying where the results are; the results file is
+    complete, the older PNG is kept byte for byte, no temporary file is left."""
+    import errno
+
+    from matplotlib.figure import Figure
+    from typer.testing import CliRunner
+
+    from frfid_cli.app import app
+
+    out = tmp_path / "a.h5"
+    png = tmp_path / "analyze_plots" / "zwidth_slave.png"
+    png.parent.mkdir()
+    png.write_bytes(b"an older figure")
+
+    def full(self, path, **kwargs):
+        Path(path).write_bytes(b"\x89PNG half")
+        raise OSError(errno.EFBIG, "File too large", str(path))
+
+    monkeypatch.setattr(Figure, "savefig", full)
+    args = [a for a in _args(made.params, out) if a != "--no-plot"]
+    line = assert_user_error(CliRunner().invoke(app, args), str(png), "EFBIG",
+                             f"the results were (in {out})")
+    assert "nothing was changed" not in line
+    assert _groups(out) == {"zwidth/slave"}
+    assert png.read_bytes() == b"an older figure"
+    assert sorted(p.name for p in png.parent.iterdir()) == ["zwidth_slave.png"]

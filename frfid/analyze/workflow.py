@@ -35,6 +35,40 @@ def _plot_dir(out: Path, plot_dir: Path | None) -> Path:
     return plot_dir if plot_dir is not None else out.parent / "analyze_plots"
 
 
+def _save_figure(draw: Callable[[], Any], out: Path, plot_dir: Path | None,
+                 name: str) -> str:
+    """Draw and write ``<plot folder>/<name>`` atomically (a temporary file replaced).
+
+    Returns
+    -------
+    str
+        The PNG's path.
+
+    Raises
+    ------
+    FrfidError
+        The folder or the PNG cannot be written (a full disk, ``ulimit -f``): one line
+        naming the PNG, saying that the results file was written; no half PNG is left.
+    """
+    import os
+
+    from frfid.fileformat import write_error
+
+    png = _plot_dir(out, plot_dir) / name
+    tmp = png.with_name(f".{name}.{os.getpid()}.tmp.png")
+    try:
+        png.parent.mkdir(parents=True, exist_ok=True)
+        draw().savefig(tmp, dpi=110)
+        os.replace(tmp, png)
+    except OSError as exc:
+        text = str(write_error(png, exc)).removesuffix("; nothing was changed")
+        raise FrfidError(f"{text}; the figure was not written (an older one is kept), the "
+                         f"results were (in {out}); --no-plot draws none") from None
+    finally:
+        tmp.unlink(missing_ok=True)
+    return str(png)
+
+
 def run_zwidth(
     robot: str = "master",
     params: str | Path | None = None,
@@ -130,13 +164,9 @@ def run_zwidth(
                        "units": {"damping": "N m s/rad", "k_*": "N m/rad"}})
     files = {"results": str(out)}
     if plots:
-        folder = _plot_dir(out, plot_dir)
-        folder.mkdir(parents=True, exist_ok=True)
-        png = folder / f"zwidth_{rob_name}.png"
-        fig = zwidth_figure(results, f"Z-width of the {rob_name}: stable walls below the "
-                            "markers; passive below the dashed lines")
-        fig.savefig(png, dpi=110)
-        files["figure"] = str(png)
+        files["figure"] = _save_figure(lambda: zwidth_figure(
+            results, f"Z-width of the {rob_name}: stable walls below the markers; passive "
+            "below the dashed lines"), out, plot_dir, f"zwidth_{rob_name}.png")
     return {
         "robot": rob_name,
         "results": [r.to_dict() for r in results],
@@ -337,12 +367,9 @@ def run_transparency(
     })
     files = {"results": str(out)}
     if plots:
-        folder = _plot_dir(out, plot_dir)
-        folder.mkdir(parents=True, exist_ok=True)
-        png = folder / "transparency.png"
-        transparency_figure(res, "Transparency of the linearised two-port (impedance "
-                            "environment)").savefig(png, dpi=110)
-        files["figure"] = str(png)
+        files["figure"] = _save_figure(lambda: transparency_figure(
+            res, "Transparency of the linearised two-port (impedance environment)"),
+            out, plot_dir, "transparency.png")
     return {"summary": summary, "sources": inputs.sources, "files": files}
 
 
@@ -415,12 +442,9 @@ def run_delay(
     })
     files = {"results": str(out)}
     if plots:
-        folder = _plot_dir(out, plot_dir)
-        folder.mkdir(parents=True, exist_ok=True)
-        png = folder / "delay.png"
-        delay_figure(figure_runs, scenario.surface_y_m,
-                     f"Passivity control at {1e3 * p.passivity_round_trip_s:g} ms round trip "
-                     f"({p.scenario} scenario)").savefig(png, dpi=110)
-        files["figure"] = str(png)
+        files["figure"] = _save_figure(lambda: delay_figure(
+            figure_runs, scenario.surface_y_m, f"Passivity control at "
+            f"{1e3 * p.passivity_round_trip_s:g} ms round trip ({p.scenario} scenario)"),
+            out, plot_dir, "delay.png")
     return {"plain": plain, "passivity": passive, "grid": grid, "zero_delay": zero,
             "settings": settings, "sources": inputs.sources, "files": files}
