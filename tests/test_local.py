@@ -414,6 +414,25 @@ def test_compiled_lpm_kernel_matches_the_vectorised_path(monkeypatch):
         assert np.abs(x - y).max() <= 1e-9 * np.abs(y).max(), name
 
 
+def test_specialised_lpm_kernel_matches_the_vectorised_path(monkeypatch):
+    """R = 2 on 6 channels (a 3-joint rig: 3 u + 3 y) runs the kernel specialised for
+    those constants: the same fits as the numpy path to rounding, the same half-widths."""
+    rng = np.random.default_rng(6)
+    n = 6000
+    d = rng.standard_normal((3, n))
+    z = np.stack([np.stack([np.convolve(d[e], [1.0, 0.4 * c, -0.2])[:n] for c in range(6)])
+                  + 0.1 * rng.standard_normal((6, n)) for e in range(3)])
+    results = []
+    for off in ("0", "1"):
+        monkeypatch.setenv("FRFID_NO_NUMBA", off)
+        results.append(local_fit(d, z, LocalSettings("lpm")))
+    a, b = results
+    assert np.array_equal(a.half_width, b.half_width) and len(set(a.half_width.ravel())) > 1
+    for name in ("G", "T", "Q", "sigma2", "power_d"):
+        x, y = getattr(a, name), getattr(b, name)
+        assert np.abs(x - y).max() <= 1e-9 * np.abs(y).max(), name
+
+
 @pytest.mark.parametrize("local", [None, LocalSettings("lpm", half_width=6)])
 def test_compiled_closed_loop_assembly_matches_the_numpy_path(monkeypatch, local):
     """The compiled LPM path of ``estimate_frf`` (line kernel, then Lepski's choice and

@@ -613,7 +613,7 @@ def _kernel_candidates(D, Z, k0: int, k1: int, top: int, settings: LocalSettings
     G, T, QP, S2, PD, AV = out.values()
     D, Z, ns = np.ascontiguousarray(D), np.ascontiguousarray(Z), np.asarray(ns, np.int64)
 
-    kernel = lpm_kernel()  # compiled here, before any thread calls it
+    kernel = lpm_kernel(int(settings.degree), C)  # compiled here, before any thread calls it
 
     def lines(a: int, b: int) -> None:
         kernel(D, Z, k0, k1, top, ns, int(settings.degree), G, T, QP, S2, PD, AV, a, b)
