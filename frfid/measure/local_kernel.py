@@ -358,23 +358,26 @@ def _select_closed_loop(G, T, QP, S2, PD, AV, ns, sel, kappa2, half, n_in, out0,
             q += 1
     # the noise variance averaged over the available lines within +-half (this block),
     # summed in the order of local._neighbour_mean's cumulative sums
-    var = np.zeros((n_cand, n_exp, n_lines, n_ch))
+    # (only at the lines of sel[o0:o1]'s span: the threads share a block)
+    first, last = sel[o0], sel[o1 - 1] + 1
+    var = np.zeros((n_cand, n_exp, last - first, n_ch))  # line li at li - first
     csum = np.zeros(n_lines + 1)
     cnum = np.zeros(n_lines + 1)
+    reach = min(last + half, n_lines)
     for j in range(n_cand):
-        for i in range(n_lines):
+        for i in range(reach):
             cnum[i + 1] = cnum[i] + (1.0 if AV[j, i] else 0.0)
         for e in range(n_exp):
             for c in range(n_ch):
-                for i in range(n_lines):
+                for i in range(reach):
                     csum[i + 1] = csum[i] + S2[j, e, i, c] * (1.0 if AV[j, i] else 0.0)
-                for i in range(n_lines):
+                for i in range(first, last):
                     lo = max(i - half, 0)
                     hi = min(i + half + 1, n_lines)
                     mean = (csum[hi] - csum[lo]) / max(cnum[hi] - cnum[lo], 1.0)
                     s2 = S2[j, e, i, c]
                     v = QP[j, e, i, pair[c, c]].real
-                    var[j, e, i, c] = (v / s2 if s2 > 0 else 0.0) * mean
+                    var[j, e, i - first, c] = (v / s2 if s2 > 0 else 0.0) * mean
     chosen = np.zeros(n_exp, np.int64)
     sm = np.zeros((n_in, n_in), np.complex128)
     inv = np.zeros((n_in, n_in), np.complex128)
@@ -398,7 +401,7 @@ def _select_closed_loop(G, T, QP, S2, PD, AV, ns, sel, kappa2, half, n_in, out0,
                             dg = G[i, e, li, c] - gj
                             diff = dg.real * dg.real + dg.imag * dg.imag
                             g2 = gj.real * gj.real + gj.imag * gj.imag
-                            if not diff <= kappa2 * var[j, e, li, c] + 1e-24 * g2:
+                            if not diff <= kappa2 * var[j, e, li - first, c] + 1e-24 * g2:
                                 ok = False
                                 break
                     if not ok:
