@@ -273,3 +273,23 @@ def test_a_figure_that_cannot_be_written_is_one_line_and_no_half_png(made, tmp_p
     assert _groups(out) == {"zwidth/slave"}
     assert png.read_bytes() == b"an older figure"
     assert sorted(p.name for p in png.parent.iterdir()) == ["zwidth_slave.png"]
+
+
+@pytest.mark.parametrize("command", ["transparency", "delay"])
+def test_model_files_in_the_wrong_role_are_refused(tmp_path, command):
+    """`--models files` reads /fit and /tune of --master and --slave: one file for both
+    roles, or the slave's measurement as --master, is refused as frfid simulate refuses
+    it (frfid.simulate.inputs.check_input_roles), before any work; nothing written."""
+    from typer.testing import CliRunner
+
+    from frfid_cli.app import app
+
+    slave = Path(shutil.copy(REPO / "tests" / "data" / "format_v2_slave.h5", tmp_path))
+    other = Path(shutil.copy(slave, tmp_path / "other.h5"))
+    out = tmp_path / "a.h5"
+    for master, text in ((slave, "the same file"), (other, "holds the slave's measurement")):
+        r = CliRunner().invoke(app, ["analyze", command, "--models", "files", "--master",
+                                     str(master), "--slave", str(slave), "--out", str(out),
+                                     "--no-plot"])
+        assert_user_error(r, f"--master {master}", text)
+    assert not out.exists()

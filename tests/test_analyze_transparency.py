@@ -165,3 +165,28 @@ def test_cli_transparency_json_and_figure(tmp_path, two_port):
     with h5py.File(out) as f:
         assert f["transparency/H"].shape[1:] == (2, 2)
         np.testing.assert_array_equal(f["transparency/H"][()], lib.H)
+
+
+def test_cli_transparency_on_model_files_is_the_robots_two_port(tmp_path):
+    """``--models files`` (the default: /fit and /tune read from --master and --slave)
+    on files that hold the robot files' models and controllers
+    (tests/test_cli_simulate.py's ``model_files``) gives the numbers of ``--models
+    robots``, which builds the same models in memory."""
+    from test_cli_simulate import model_files
+
+    master, slave = model_files(tmp_path)
+    reps = {}
+    for models in ("files", "robots"):
+        r = CliRunner().invoke(app, ["analyze", "transparency", "--models", models,
+                                     "--master", str(master), "--slave", str(slave),
+                                     "--out", str(tmp_path / f"{models}.h5"), "--no-plot",
+                                     "--json"])
+        assert r.exit_code == 0, r.output
+        reps[models] = json.loads(r.stdout)
+    assert reps["files"]["sources"]["slave_controllers"] != reps["robots"]["sources"][
+        "slave_controllers"]
+    files, robots = reps["files"]["summary"], reps["robots"]["summary"]
+    assert files["transparent_band_hz"] == pytest.approx(robots["transparent_band_hz"],
+                                                         rel=1e-9)
+    for a, b in zip(files["at"], robots["at"], strict=True):
+        assert a == pytest.approx(b, rel=1e-9, abs=1e-9)

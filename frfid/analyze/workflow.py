@@ -294,13 +294,14 @@ def load_models(models: str, master_path: Path, slave_path: Path) -> Any:
     frfid.simulate.inputs.SimInputs
     """
     from frfid.simulate import models_from_robots
-    from frfid.simulate.inputs import SimInputs, read_stored_inputs
+    from frfid.simulate.inputs import SimInputs, check_input_roles, read_stored_inputs
 
     if models == "files":
         for path in (master_path, slave_path):
             if not Path(path).is_file():
                 raise FrfidError(f"{path}: file not found; run 'frfid pipeline' (or measure, "
                                  "fit and tune) first, or use `models` robots")
+        check_input_roles(master_path, slave_path)  # as frfid simulate does
         return read_stored_inputs(master_path, slave_path)
     if models == "robots":
         m, s = load_robot("master"), load_robot("slave")
