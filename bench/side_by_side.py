@@ -151,6 +151,12 @@ def current(workdir: Path) -> Tree:
                 _stages(REPO))
 
 
+def tree_state() -> str:
+    """HEAD and the uncommitted edits of this checkout (its benches run from it in place:
+    a checkout, rebase or edit during a run changes what the later rounds time)."""
+    return _git("rev-parse", "HEAD") + _git("diff", "HEAD")
+
+
 def _stages(root: Path) -> list[str]:
     return sorted(p.stem.removeprefix("bench_") for p in (root / "bench").glob("bench_*.py"))
 
@@ -287,7 +293,7 @@ def main(argv: list[str]) -> int:
     logs = workdir / "logs"
     logs.mkdir(exist_ok=True)
     results: dict[str, tuple[list[dict], list[dict]]] = {s: ([], []) for s in both}
-    t_start, load0 = time.perf_counter(), os.getloadavg()
+    t_start, load0, state = time.perf_counter(), os.getloadavg(), tree_state()
     failed: dict[str, str] = {}
     for stage in both:
         for k in range(rounds * 2):
@@ -307,6 +313,9 @@ def main(argv: list[str]) -> int:
           f"{time.perf_counter() - t_start:.0f} s; load average (1, 5, 15 min) at the start "
           f"{load0[0]:.2f} {load0[1]:.2f} {load0[2]:.2f}, at the end {load[0]:.2f} "
           f"{load[1]:.2f} {load[2]:.2f}")
+    if tree_state() != state:
+        print("WARNING: this checkout changed during the run (commit, rebase or edit): the "
+              "rounds of 'now' did not all time the same code")
     print(f"{'task':60s} {'now s':>9s} {'REV s':>9s} {'now/REV':>7s} {'spread':>6s}  verdict")
     for stage in both:
         if stage in failed:
