@@ -135,13 +135,10 @@ def _experiment_lines(e: dict[str, Any]) -> list[str]:
     if e.get("fs_hz") is not None:
         line += f"; fs {e['fs_hz']:g} Hz, {e.get('duration_s', 0):g} s each"
     out = [line, f"    excitation: {_kv(e.get('excitation') or {})}"]
-    request = e.get("request")
-    if isinstance(request, str):
-        try:
-            request = json.loads(request)
-        except json.JSONDecodeError:
-            request = None
-    if isinstance(request, dict):
+    from frfid.measure.store import described_request
+
+    request = described_request(e)
+    if request is not None:
         out.append(
             f"    request: robot {request.get('robot')} (file sha256 "
             f"{str(request.get('robot_sha256', ''))[:12]}), seed {request.get('seed')}; "

@@ -18,7 +18,6 @@ from __future__ import annotations
 import base64
 import html
 import io
-import json
 import os
 import platform
 import tempfile
@@ -108,14 +107,10 @@ def _versions() -> dict[str, str]:
 
 
 def _provenance_row(path: Path, info: dict[str, Any]) -> dict[str, str]:
+    from frfid.measure.store import described_request
+
     exp = info.get("contents", {}).get("experiment") or {}
-    request = exp.get("request")
-    if isinstance(request, str):
-        try:
-            request = json.loads(request)
-        except json.JSONDecodeError:
-            request = None
-    request = request if isinstance(request, dict) else {}
+    request = described_request(exp) or {}
     results = info.get("results") or {}
     seed = request.get("seed", exp.get("seed"))
     if results:

@@ -45,6 +45,7 @@ __all__ = [
     "RecordLike",
     "StoredExperiments",
     "describe_file",
+    "described_request",
     "read_controllers",
     "read_experiments",
     "FrfRecord",
@@ -555,6 +556,24 @@ def _attr_str(obj: h5py.HLObject, name: str, default: str = "") -> str:
 # --- describe (frfid show) -------------------------------------------------------------
 
 _ROOT_ATTRS = ("format", "format_version", "robot", "created", "frfid_version")
+
+
+def described_request(experiment: dict[str, Any]) -> dict[str, Any] | None:
+    """The measurement request of a :func:`describe_file` ``experiment`` entry (its
+    ``request`` attr, JSON text), as a dict; None when absent or not a JSON object.
+
+    >>> described_request({"request": '{"robot": "slave", "seed": 0}'})
+    {'robot': 'slave', 'seed': 0}
+    >>> described_request({"request": "not json"}) is None
+    True
+    """
+    request = experiment.get("request")
+    if isinstance(request, str):
+        try:
+            request = json.loads(request)
+        except json.JSONDecodeError:
+            return None
+    return request if isinstance(request, dict) else None
 
 
 def describe_file(path: str | Path) -> dict[str, Any]:
