@@ -19,12 +19,14 @@ What is compared: the rows of the summary table of ``bench/run.py`` (trees that 
 one) and the timings that the benches print as text (99348de's ``run.py`` has no table;
 ``bench_fit`` and ``bench_tune`` print no rows in either tree): :data:`TEXT_TIMINGS`
 names them. Per task the best time over the rounds of each tree, their ratio, and the
-task's own noise: the largest spread (slowest / fastest round - 1) of either tree. A
-task is flagged SLOWER when now/REV - 1 exceeds both ``--noise`` (default 0.10: the
-benches report the best of 3-20 repeats, and rounds of the same code on this two-core
-shared machine differ by up to ~10 %, see the baselines' rows, which time code that is
-the same in both trees: scipy, python-control, the interpreted kernels) and the task's
-own spread. Stages or tasks found in one tree only are listed as "no counterpart".
+task's own noise: the largest spread (slowest / fastest round - 1) of either tree, and
+now/REV divided by that of the stage's controls (code both trees run alike in the same
+process: python-control, frfid's unchanged Levy solve), which cancels a load that
+differed between the two trees' rounds. A task is flagged SLOWER (faster) when both
+now/REV and that quotient are beyond ``--noise`` (default 0.10: the benches report the
+best of 3-20 repeats, and on a quiet machine rounds of the same code differ by a few
+per cent) and beyond the task's own spread (on a loaded machine the spread, often 30 % to
+90 %, is the honest bar). Stages or tasks found in one tree only are "no counterpart".
 
 ``--quick`` (and any other ``--flag``) is passed to both ``run.py`` (99348de's takes no
 flags and ignores them). The extracted tree and the numba caches stay in ``--workdir``
@@ -35,6 +37,7 @@ kernels again; ``--fresh`` extracts again. Raw outputs: ``<workdir>/logs``.
 from __future__ import annotations
 
 import json
+import math
 import os
 import re
 import shutil
@@ -53,10 +56,11 @@ DEFAULT_NOISE = 0.10
 # the installed names of the three top-level folders (pyproject's package-dir)
 PACKAGES = {"frfid": "frfid", "frfid_cli": "cli", "frfid_data": "data"}
 _MS = 1e-3
-# Timings printed as text: (stage, regex, task, scale to s, baseline?). The regexes match
+# Timings printed as text: (stage, regex, task, scale to s, control?). The regexes match
 # both 99348de's and today's wording; a task of the same name in the summary table of a
-# tree replaces the text figure. Tasks marked baseline time code that is the same in both
-# trees (scipy, python-control, the interpreter): their ratio shows the load's noise.
+# tree replaces the text figure. Controls time code that is the same in both trees
+# (python-control; frfid's Levy solve, unchanged since 99348de) in the same process as
+# the stage's frfid timings: their ratio is the load's difference between the rounds.
 TEXT_TIMINGS: tuple[tuple[str, str, str, float, bool], ...] = (
     ("fit", r"^frfid fit \(SK \+ refinement, 1/H_std\): median\s+([\d.]+) ms",
      "fit_frf default SISO", _MS, False),
@@ -67,7 +71,7 @@ TEXT_TIMINGS: tuple[tuple[str, str, str, float, bool], ...] = (
     ("measure", r"^rig (\w+): 3 x 100 s at 4 kHz \(numba, warm[^)]*\): ([\d.]+) s",
      "rig {0} 3x100 s (warm)", 1.0, False),
     ("measure", r"interpreted kernel:? ([\d.]+) s for 3 x",
-     "rig {robot}: interpreted 3x0.5 s", 1.0, True),
+     "rig {robot}: interpreted 3x0.5 s", 1.0, False),
     ("simulate", r"^frfid (impedance|holonomic)\s*: ([\d.]+) s wall",
      "{0} (1 thread)", 1.0, False),
     ("simulate", r"^frfid both environments in parallel threads.*?: ([\d.]+) s:",
@@ -75,7 +79,7 @@ TEXT_TIMINGS: tuple[tuple[str, str, str, float, bool], ...] = (
     ("simulate", r"^python-control input_output_response, slave loop.*?: ([\d.]+) s wall",
      "python-control slave loop", 1.0, True),
     ("simulate", r"^engine without numba \(2 s slice, holonomic\): ([\d.]+) s wall",
-     "interpreted 2 s slice", 1.0, True),
+     "interpreted 2 s slice", 1.0, False),
 )
 # bench_tune's per-joint table: joint, design, tune_joint, frfid margins, python-control (ms)
 _TUNE_ROW = re.compile(r"^(slave|master) (joint\d)\s+([\d.]+)\s+([\d.]+)\s+([\d.]+)\s+([\d.]+)"
@@ -245,23 +249,42 @@ def compare(stage: str, now: list[dict], old: list[dict], noise: float) -> list[
     """Lines of the side-by-side table of one stage (best of the rounds per tree)."""
     lines = []
     tasks = list(dict.fromkeys([t for r in now for t in r] + [t for r in old for t in r]))
+    best = {}
     for task in tasks:
         a = [r[task][0] for r in now if task in r]
         b = [r[task][0] for r in old if task in r]
-        base = any(r[task][1] for r in now + old if task in r)
-        name = f"{stage}: {task}" + (" [same code]" if base else "")
-        if not a or not b:
+        if a and b and min(a) > 0 and min(b) > 0:
+            spread = max(max(a) / min(a), max(b) / min(b)) - 1
+            best[task] = (min(a), min(b), spread)
+    # the stage's controls (code both trees run alike): their ratio is how much the load
+    # differed between the two trees' rounds
+    controls = [best[t][0] / best[t][1] for t in best
+                if any(r[t][1] for r in now + old if t in r)]
+    control = math.exp(sum(map(math.log, controls)) / len(controls)) if controls else None
+    for task in tasks:
+        is_control = any(r[task][1] for r in now + old if task in r)
+        name = f"{stage}: {task}" + (" [control]" if is_control else "")
+        if task not in best:
+            a = [r[task][0] for r in now if task in r]
+            b = [r[task][0] for r in old if task in r]
             lines.append(f"{name[:60]:60s} {_s(a):>9s} {_s(b):>9s}   no counterpart "
                          f"(only in {'now' if a else 'REV'})")
             continue
-        best_a, best_b = min(a), min(b)
-        spread = max(max(a) / best_a, max(b) / best_b) - 1 if best_a and best_b else 0.0
-        ratio = best_a / best_b if best_b else float("inf")
+        best_a, best_b, spread = best[task]
+        ratio = best_a / best_b
+        rel = ratio / control if control and not is_control else None
         bar = max(noise, spread)
-        verdict = ("SLOWER" if ratio - 1 > bar else "faster" if 1 - ratio > bar
-                   else "same within noise")
+        if is_control:
+            verdict = "control"
+        elif ratio - 1 > bar and (rel is None or rel - 1 > bar):
+            verdict = "SLOWER"
+        elif 1 - ratio > bar and (rel is None or 1 - rel > bar):
+            verdict = "faster"
+        else:
+            verdict = "same within noise"
+        rel_text = "-" if rel is None else f"{rel:.3f}"
         lines.append(f"{name[:60]:60s} {best_a:9.4g} {best_b:9.4g} {ratio:7.3f} "
-                     f"{spread:6.1%}  {verdict}")
+                     f"{rel_text:>7s} {spread:6.1%}  {verdict}")
     return lines
 
 
@@ -316,7 +339,8 @@ def main(argv: list[str]) -> int:
     if tree_state() != state:
         print("WARNING: this checkout changed during the run (commit, rebase or edit): the "
               "rounds of 'now' did not all time the same code")
-    print(f"{'task':60s} {'now s':>9s} {'REV s':>9s} {'now/REV':>7s} {'spread':>6s}  verdict")
+    print(f"{'task':60s} {'now s':>9s} {'REV s':>9s} {'now/REV':>7s} {'/ctrl':>7s} "
+          f"{'spread':>6s}  verdict")
     for stage in both:
         if stage in failed:
             print(f"{'stage ' + stage:60s} FAILED: {failed[stage]}")
@@ -327,8 +351,9 @@ def main(argv: list[str]) -> int:
             print(f"{'stage ' + stage:60s} no counterpart (bench_{stage}.py only in "
                   f"{'now' if stage in now.stages else rev})")
     print(f"best of the rounds per tree; spread = slowest/fastest round - 1 (worse tree); "
-          f"SLOWER/faster when now/REV - 1 is beyond max({noise:g}, spread); "
-          f"[same code]: a baseline both trees run alike (its ratio is the noise)")
+          f"[control]: third-party or unchanged code both trees run alike in the same "
+          f"process; /ctrl = now/REV over the stage's controls' (geometric mean); "
+          f"SLOWER/faster when now/REV and /ctrl are both beyond max({noise:g}, spread)")
     return 1 if failed else 0
 
 
