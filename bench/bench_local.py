@@ -24,6 +24,8 @@ estimator, on the same data unless said otherwise), against the rig's exact samp
 4. **Speed**: 3 experiments x 7 channels (d, 3 u, 3 y) x 400k samples, LPM against
    Welch, (a) on the excitation band 0.1-200 Hz (what ``frfid measure --estimator lpm``
    estimates: 19,990 lines) and (b) on every line up to Nyquist (199,991). Target 2x.
+   Then LRM (n = 32) on the band against Welch, and LRM's compiled kernel against its
+   numpy path (FRFID_NO_NUMBA=1) on 0.1-20 Hz (2,000 lines; the numpy path is slow).
 
 Set ``FRFID_BENCH_QUICK=1`` for a smaller run (10 seeds in 3, a 400 s BLA reference);
 ``--rows=4`` runs the speed row alone.
@@ -208,6 +210,14 @@ def bench_speed() -> None:
     t_band = best_of(lambda: estimate_frf(d, u, y, FS, method="lpm", band_hz=(0.1, 200.0)))
     t_all = best_of(lambda: estimate_frf(d, u, y, FS, method="lpm"), 1)
     t_four = best_of(lambda: estimate_frf(d, u, y, FS, method="lpm", local=four), 1)
+    t_lrm = best_of(lambda: estimate_frf(d, u, y, FS, method="lrm", band_hz=(0.1, 200.0)), 1)
+    narrow = (0.1, 20.0)  # the numpy LRM path (FRFID_NO_NUMBA=1) on 2,000 lines only
+    t_lrm_narrow = best_of(lambda: estimate_frf(d, u, y, FS, method="lrm", band_hz=narrow), 1)
+    os.environ["FRFID_NO_NUMBA"] = "1"
+    try:
+        t_lrm_numpy = best_of(lambda: estimate_frf(d, u, y, FS, method="lrm", band_hz=narrow), 1)
+    finally:
+        os.environ.pop("FRFID_NO_NUMBA")
     print("4. speed, 3 x 7 channels x 400k samples (best of 2; LPM default: half-width")
     print("   chosen per line among 4..64, the compiled kernel fits all five windows; LPM's")
     print(f"   kernels and Welch's FFTs on {fft_workers()} threads, FRFID_FFT_WORKERS):")
@@ -217,6 +227,9 @@ def bench_speed() -> None:
                      ("lpm n=4 every line", t_four)):
         print(f"   {label}: {t:.2f} s = {t / t_w:.2f} x welch"
               f" ({'OK' if t <= 2 * t_w else 'ABOVE 2x'})")
+    print(f"   lrm n=32 0.1-200 Hz (compiled kernel): {t_lrm:.2f} s = {t_lrm / t_w:.1f} x welch")
+    print(f"   lrm 0.1-20 Hz: compiled {t_lrm_narrow:.2f} s, numpy path (FRFID_NO_NUMBA=1)"
+          f" {t_lrm_numpy:.2f} s = {t_lrm_numpy / t_lrm_narrow:.1f} x the compiled")
 
 
 ROWS = {"1": bench_modes, "2": bench_length, "3": bench_calibration, "4": bench_speed}

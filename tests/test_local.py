@@ -414,6 +414,30 @@ def test_compiled_lpm_kernel_matches_the_vectorised_path(monkeypatch):
         assert np.abs(x - y).max() <= 1e-9 * np.abs(y).max(), name
 
 
+@pytest.mark.parametrize("local", [LocalSettings("lrm"), LocalSettings("lrm", degree=1,
+                                                                   half_width=12, den_degree=3)])
+def test_compiled_lrm_kernel_matches_the_vectorised_path(monkeypatch, local):
+    """The numba LRM kernel (per line: the D and transient columns orthogonalised once
+    for all channels, then each channel's denominator columns) against the numpy path's
+    QR vectorised over stacked windows (FRFID_NO_NUMBA=1), to rounding (measured 1e-14;
+    the same on 3 x 6 channels x 20k samples)."""
+    rng = np.random.default_rng(8)
+    n = 3000
+    d = rng.standard_normal((2, n))
+    z = np.stack([np.stack([signal.lfilter([1.0, 0.3], [1.0, -1.6, 0.9], d[e]),
+                            np.convolve(d[e], [0.5, -0.2])[:n]])
+                  + 0.05 * rng.standard_normal((2, n)) for e in range(2)])
+    results = []
+    for off in ("0", "1"):
+        monkeypatch.setenv("FRFID_NO_NUMBA", off)
+        results.append(local_fit(d, z, local))
+    a, b = results
+    assert np.array_equal(a.lines, b.lines)
+    for name in ("G", "T", "Q", "sigma2"):
+        x, y = getattr(a, name), getattr(b, name)
+        assert np.abs(x - y).max() <= 1e-10 * np.abs(y).max(), name
+
+
 def test_specialised_lpm_kernel_matches_the_vectorised_path(monkeypatch):
     """R = 2 on 6 channels (a 3-joint rig: 3 u + 3 y) runs the kernel specialised for
     those constants: the same fits as the numpy path to rounding, the same half-widths."""

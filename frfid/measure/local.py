@@ -52,8 +52,10 @@ arrays), the regressors built for a block of lines and solved on the stacked nor
 equations (p x p per line and channel); blocks of at most ``BLOCK_LINES`` lines bound the
 memory. LPM with numba: compiled kernels (:mod:`frfid.measure.local_kernel`: sliding
 window moments per candidate window, then Lepski's choice and the closed-loop assembly
-per line), on pieces of ``KERNEL_LINES`` lines in ``FRFID_FFT_WORKERS`` threads. No
-Python loop per line. The offsets are scaled
+per line), on pieces of ``KERNEL_LINES`` lines in ``FRFID_FFT_WORKERS`` threads; LRM
+with numba: a per-line kernel (the same QR, the D and transient columns orthogonalised
+once for all channels of an experiment), 7-8x the numpy path's speed. No Python loop
+per line. The offsets are scaled
 to ``r / n`` and the D columns by the window's RMS of D, so the normal equations stay
 well conditioned whatever the excitation level. No maintained Python library implements
 LPM/LRM for closed-loop MIMO data (GraFIT, MIT, has a single-function LRM), hence this
@@ -534,8 +536,37 @@ def _solve_block(D, Z, k0: int, k1: int, top: int, settings: LocalSettings):
     if settings.method == "lpm":
         fits = _lpm_candidates(D, Z, k0, k1, top, settings)
         return _select(*fits, np.array(settings.half_widths()))
+    from frfid.jitcache import numba_enabled
+
+    if numba_enabled():
+        return (*_lrm_compiled(D, Z, k0, k1, n, settings), None, None)
     idx = np.arange(k0, k1 + 1)[None, :] + np.arange(-n, n + 1)[:, None]  # (W, L)
     return (*_lrm_block(D[:, idx], Z[:, :, idx], n, settings), None, None)
+
+
+def _lrm_compiled(D, Z, k0: int, k1: int, n: int, settings: LocalSettings):
+    """:func:`_lrm_block`'s outputs for lines k0..k1 from the compiled per-line kernel
+    (:func:`frfid.measure.local_kernel.lrm_kernel`), the lines split among
+    ``fft_workers()`` threads (each line is independent: the split changes no number)."""
+    from frfid.measure.local_kernel import lrm_kernel
+
+    n_exp, C = Z.shape[:2]
+    L = k1 - k0 + 1
+    G = np.zeros((n_exp, C, L), complex)
+    T = np.zeros_like(G)
+    Q = np.zeros((C, C, n_exp, L), complex)
+    S2 = np.zeros((n_exp, C, L))
+    D, Z = np.ascontiguousarray(D), np.ascontiguousarray(Z)
+    kernel = lrm_kernel()  # compiled here, before any thread calls it
+
+    def lines(a: int, b: int) -> None:
+        kernel(D, Z, k0, n, int(settings.degree), int(settings.den_degree),
+               float(settings.dof), G, T, Q, S2, a, b)
+
+    threads = min(fft_workers(), max(1, L // 256))
+    with ThreadPoolExecutor(threads) if threads > 1 else contextlib.nullcontext() as ex:
+        _in_threads(lines, k0, k1 + 1, (ex, threads) if threads > 1 else None)
+    return G, T, Q, S2
 
 
 def _lpm_candidates(D, Z, k0: int, k1: int, top: int, settings: LocalSettings):

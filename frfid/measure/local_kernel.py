@@ -27,7 +27,7 @@ import numpy as np
 
 from frfid.jitcache import compiled
 
-__all__ = ["lpm_kernel", "select_kernel"]
+__all__ = ["lpm_kernel", "lrm_kernel", "select_kernel"]
 
 
 def _lpm_lines(D, Z, k0, k1, top, ns, R, G, T, QP, S2, PD, AV, a0, a1):  # pragma: no cover
@@ -335,6 +335,153 @@ def lpm_kernel(degree: int = -1, channels: int = -1) -> Callable:
         _JIT[func.__name__] = compiled(func, helpers=("_lpm_body", "_add_line", "_schur_solve"),
                                        fastmath={"contract"})
     return _JIT[func.__name__]
+
+
+def _lrm_lines(D, Z, k0, n, R, Ra, dof, G, T, Q, S2, a0, a1):  # pragma: no cover
+    """LRM fits of lines a0..a1 (outputs' line index ``k - k0``), window half-width n, as
+    ``local._lrm_block`` (same regressor, same scaling, the same modified Gram-Schmidt
+    with one re-orthogonalisation and the same dependent-column rule), per line and
+    channel instead of vectorised over stacked windows.
+
+    D (E, K) complex, Z (E, C, K) complex; outputs G, T, S2 (E, C, L), Q (C, C, E, L).
+    The columns of D and of the transient (the first 2 (R + 1)) are the same for every
+    channel of an experiment: they are orthogonalised once per line, and each channel
+    adds its Ra columns ``-(r/n)^s Z``. G(k) = theta_0 / rms and the LS operator's first
+    row (``M[0] = e_0^T R^-1 Q^H``, for the noise factor) come from back and forward
+    substitution with the triangular factor instead of forming ``R^-1 Q^H``.
+    """
+    n_exp, n_ch = Z.shape[0], Z.shape[1]
+    m = R + 1
+    p = 2 * m + Ra
+    W = 2 * n + 1
+    npow = max(m, Ra + 1)
+    P = np.zeros((W, npow))
+    for w in range(W):
+        x = (w - n) / n
+        for s in range(npow):
+            P[w, s] = x ** float(s)
+    Qc = np.zeros((p, W), np.complex128)
+    Rm = np.zeros((p, p), np.complex128)
+    rinv = np.zeros(p)
+    v = np.zeros(W, np.complex128)
+    dn = np.zeros(W, np.complex128)
+    eps = np.zeros((n_ch, W), np.complex128)
+    gv = np.zeros((n_ch, W), np.complex128)
+    y = np.zeros(p, np.complex128)
+    th = np.zeros(p, np.complex128)
+    x0 = np.zeros(p, np.complex128)
+    for e in range(n_exp):
+        for k in range(a0, a1 + 1):
+            li = k - k0
+            lo = k - n
+            acc = 0.0
+            for w in range(W):
+                a = abs(D[e, lo + w])
+                acc += a * a
+            rms = np.sqrt(acc / W)
+            if not rms > 0.0:
+                rms = 1.0
+            scl = 1.0 / rms
+            for w in range(W):
+                dn[w] = D[e, lo + w] * scl
+            for j in range(2 * m):  # the columns shared by the channels
+                for w in range(W):
+                    v[w] = P[w, j] * dn[w] if j < m else P[w, j - m] + 0j
+                _mgs_column(Qc, Rm, rinv, v, j, W)
+            for c in range(n_ch):
+                for j in range(2 * m, p):
+                    s = j - 2 * m + 1
+                    for w in range(W):
+                        v[w] = -P[w, s] * Z[e, c, lo + w]
+                    _mgs_column(Qc, Rm, rinv, v, j, W)
+                for j in range(p):  # y = Q^H z
+                    acc_c = 0j
+                    for w in range(W):
+                        acc_c += Qc[j, w].conjugate() * Z[e, c, lo + w]
+                    y[j] = acc_c
+                for i in range(p - 1, -1, -1):  # theta = R^-1 y
+                    acc_c = y[i]
+                    for j in range(i + 1, p):
+                        acc_c -= Rm[i, j] * th[j]
+                    th[i] = acc_c * rinv[i]
+                for j in range(p):  # x0^T = e_0^T R^-1
+                    acc_c = 1.0 + 0j if j == 0 else 0j
+                    for i in range(j):
+                        acc_c -= x0[i] * Rm[i, j]
+                    x0[j] = acc_c * rinv[j]
+                a2 = 0.0
+                for w in range(W):
+                    z = Z[e, c, lo + w]
+                    aw = 1.0 + 0j  # A = 1 + sum_s a_s (r/n)^s
+                    for s in range(Ra):
+                        aw += P[w, s + 1] * th[2 * m + s]
+                    res = z  # equation error z - K theta
+                    for s in range(m):
+                        res -= P[w, s] * dn[w] * th[s] + P[w, s] * th[m + s]
+                    for s in range(Ra):
+                        res += P[w, s + 1] * z * th[2 * m + s]
+                    m0 = 0j
+                    for j in range(p):
+                        m0 += x0[j] * Qc[j, w].conjugate()
+                    gv[c, w] = m0 * aw
+                    eps[c, w] = res
+                    a2 += aw.real * aw.real + aw.imag * aw.imag
+                norm_a = 1.0 / np.sqrt(a2 / W)
+                for w in range(W):
+                    eps[c, w] = eps[c, w] * norm_a
+                G[e, c, li] = th[0] * scl
+                T[e, c, li] = th[m]
+            inv_r2 = scl * scl
+            for c in range(n_ch):
+                for d in range(c, n_ch):
+                    s_acc = 0j
+                    g_acc = 0j
+                    for w in range(W):
+                        s_acc += eps[c, w] * eps[d, w].conjugate()
+                        g_acc += gv[c, w] * gv[d, w].conjugate()
+                    sig = s_acc / dof
+                    Q[c, d, e, li] = sig * g_acc * inv_r2
+                    if d == c:
+                        S2[e, c, li] = sig.real
+                    else:
+                        Q[d, c, e, li] = (sig * g_acc * inv_r2).conjugate()
+
+
+def _mgs_column(Qc, Rm, rinv, v, j, W):  # pragma: no cover
+    """Column j of the QR factorisation by modified Gram-Schmidt, twice (as
+    ``local._ls_operator``): v orthogonalised against Qc[:j], Rm[:j, j] its coefficients;
+    a part below 1e-6 of v's norm is a dependent column (Qc[j] = 0, rinv[j] = 0, i.e.
+    its coefficient 0), else Qc[j] = v / r_jj, rinv[j] = 1 / r_jj."""
+    norm0 = 0.0
+    for w in range(W):
+        norm0 += v[w].real * v[w].real + v[w].imag * v[w].imag
+    norm0 = np.sqrt(norm0)
+    for i in range(j):
+        Rm[i, j] = 0j
+    for _ in range(2):
+        for i in range(j):
+            rij = 0j
+            for w in range(W):
+                rij += Qc[i, w].conjugate() * v[w]
+            for w in range(W):
+                v[w] -= rij * Qc[i, w]
+            Rm[i, j] += rij
+    rjj = 0.0
+    for w in range(W):
+        rjj += v[w].real * v[w].real + v[w].imag * v[w].imag
+    rjj = np.sqrt(rjj)
+    inv = 1.0 / rjj if rjj > 1e-6 * norm0 else 0.0
+    for w in range(W):
+        Qc[j, w] = v[w] * inv
+    Rm[j, j] = rjj
+    rinv[j] = inv
+
+
+def lrm_kernel() -> Callable:
+    """The compiled :func:`_lrm_lines` (compiled on first use, cached on disk)."""
+    if "lrm" not in _JIT:
+        _JIT["lrm"] = compiled(_lrm_lines, helpers=("_mgs_column",))
+    return _JIT["lrm"]
 
 
 def _select_closed_loop(G, T, QP, S2, PD, AV, ns, sel, kappa2, half, n_in, out0, o0, o1,
