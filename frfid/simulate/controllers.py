@@ -270,7 +270,7 @@ class FilterBank:
         return B, A, np.zeros((len(self._filters), L - 1))
 
 
-@maybe_jit
+@maybe_jit(inline=True)
 def filter_step(b: np.ndarray, a: np.ndarray, z: np.ndarray, i: int, x: float) -> float:
     """One sample of filter i (direct form II transposed); updates z[i] in place.
 

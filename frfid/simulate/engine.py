@@ -385,7 +385,7 @@ class Outputs(NamedTuple):
 # --- the kernel ---------------------------------------------------------------------------
 
 
-@maybe_jit
+@maybe_jit(inline=True)
 def _measure(x, C, quant, noise, k, out):
     n, nx = x.shape
     for i in range(n):
@@ -397,7 +397,7 @@ def _measure(x, C, quant, noise, k, out):
         out[i] = q + noise[k, i]
 
 
-@maybe_jit
+@maybe_jit(inline=True)
 def _true_angles(x, C, out, k):
     n, nx = x.shape
     for i in range(n):
@@ -407,12 +407,12 @@ def _true_angles(x, C, out, k):
         out[k, i] = q
 
 
-@maybe_jit
+@maybe_jit(inline=True)
 def _shift_near(a, ref):
     return a + 2.0 * math.pi * math.floor((ref - a) / (2.0 * math.pi) + 0.5)
 
 
-@maybe_jit
+@maybe_jit(inline=True)
 def _finite_small(x, limit):
     n, nx = x.shape
     for i in range(n):
@@ -423,7 +423,7 @@ def _finite_small(x, limit):
     return True
 
 
-@maybe_jit
+@maybe_jit(inline=True)
 def _unilateral_project(jc, nn, v):
     """JSOM P v = v - J_c^T (J_c J_c^T)^-1 J_c v, applied only when J_c v < 0.
 
@@ -436,7 +436,7 @@ def _unilateral_project(jc, nn, v):
             v[i] -= jc[i] * proj
 
 
-@maybe_jit
+@maybe_jit(inline=True)
 def _force_pid(gains, state, row, e, enabled, dt):
     """Discrete PID (trapezoidal integral, Tustin filtered derivative) with gating.
 

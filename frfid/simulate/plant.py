@@ -294,7 +294,7 @@ def pose_scalar(model: int, p: np.ndarray, q0: float, q1: float, q2: float):
     return _parallel_fk(q0, q1, q2, p[0], p[1], p[2], p[3])
 
 
-@maybe_jit
+@maybe_jit(inline=True)
 def inverse_scalar(model: int, p: np.ndarray, elbow: int, x: float, y: float, phi: float):
     """Inverse kinematics of a pose (m, m, rad): (t1, t2, t3 rad, ok), not wrapped."""
     if model == KIN_SERIAL3R:
@@ -605,7 +605,13 @@ def _energy_stages(x, k1, k2, k3, h, CA, CAB, n, nx):
 @maybe_jit(inline=True)
 def _rk3(x, u, h, A, B, C, CA, CA2, CAB, M, coul, vf, model, p, env_mode, active, env, k1, k2,
          k3, xt, work, rs, n, nx):
-    """:func:`rk3_step` for x of shape (n, nx)."""
+    """:func:`rk3_step` for x of shape (n, nx).
+
+    The full evaluations (the start derivative when it is not reused, the two inner
+    stages, the end derivative) run in one loop with one inlined :func:`_rates`: a call
+    of the compiled :func:`robot_rates` passes each of its 13 arrays as unpacked fields
+    (~120 words on the stack), which cost a sixth of the simulator's time at 12 calls
+    per sample, and inlining it four times quadruples the compile."""
     c = rs[RS_Y] - env[ENV_SURFACE_Y]
     cdot = rs[RS_YDOT]
     touching = active
@@ -615,6 +621,10 @@ def _rk3(x, u, h, A, B, C, CA, CA2, CAB, M, coul, vf, model, p, env_mode, active
         touching = 0
     flags = work.shape[0] >= W_SIZE
     companion = flags and work[W_FLAGS, W_COMPANION] != 0.0
+    last = flags and work[W_FLAGS, W_LAST] != 0.0
+    track_energy = rs.shape[0] >= RS_SIZE
+    stage = 1  # 0: the start derivative into k1, 1 and 2: k2 and k3, 3: the end one into k1
+    F = 0.0
     if rs[RS_VALID] == 0.0 or touching != active:
         if flags and work[W_FLAGS, W_CACHED] != 0.0:
             # the state part of the last step's end, kept in k1 and work (same state)
@@ -622,35 +632,55 @@ def _rk3(x, u, h, A, B, C, CA, CA2, CAB, M, coul, vf, model, p, env_mode, active
                               rs[RS_YDOT], work[W_CACHE, 0], work[W_CACHE, 1], n, nx, True,
                               companion)
         else:
-            F, y, ydot = robot_rates(
-                x, u, A, B, C, CA, CA2, CAB, M, coul, vf, model, p, env_mode, touching, env, k1,
-                work
-            )
+            stage = 0
     else:
         F = rs[RS_FORCE]
-    if flags:
-        work[W_FLAGS, W_CACHED] = 0.0  # the stages below overwrite work
-    for i in range(n):
-        for j in range(nx):
-            xt[i, j] = x[i, j] + 0.5 * h * k1[i, j]
-    robot_rates(xt, u, A, B, C, CA, CA2, CAB, M, coul, vf, model, p, env_mode, touching, env,
-                k2, work)
-    for i in range(n):
-        for j in range(nx):
-            xt[i, j] = x[i, j] + 0.75 * h * k2[i, j]
-    robot_rates(xt, u, A, B, C, CA, CA2, CAB, M, coul, vf, model, p, env_mode, touching, env,
-                k3, work)
-    track_energy = rs.shape[0] >= RS_SIZE
-    if track_energy:
-        v0, p1, p2, p3 = _energy_stages(x, k1, k2, k3, h, CA, CAB, n, nx)
-    for i in range(n):
-        for j in range(nx):
-            x[i, j] += h * (2.0 / 9.0 * k1[i, j] + 1.0 / 3.0 * k2[i, j] + 4.0 / 9.0 * k3[i, j])
-    if track_energy:
-        v1 = _energy(x, CA, CAB, n, nx)
-        rs[RS_DRIFT] += (v1 - v0) - h * (2.0 / 9.0 * p1 + 1.0 / 3.0 * p2 + 4.0 / 9.0 * p3)
-        rs[RS_THROUGHPUT] += h * (2.0 / 9.0 * abs(p1) + 1.0 / 3.0 * abs(p2) + 4.0 / 9.0 * abs(p3))
-    if flags and work[W_FLAGS, W_LAST] != 0.0:
+    F_end = 0.0
+    y_end = 0.0
+    ydot_end = 0.0
+    v0 = p1 = p2 = p3 = 0.0
+    while stage < 4:
+        src = xt
+        dst = k1
+        if stage == 0:
+            src = x
+        elif stage == 1:
+            if flags:
+                work[W_FLAGS, W_CACHED] = 0.0  # the stages overwrite work
+            for i in range(n):
+                for j in range(nx):
+                    xt[i, j] = x[i, j] + 0.5 * h * k1[i, j]
+            dst = k2
+        elif stage == 2:
+            for i in range(n):
+                for j in range(nx):
+                    xt[i, j] = x[i, j] + 0.75 * h * k2[i, j]
+            dst = k3
+        else:
+            if track_energy:
+                v0, p1, p2, p3 = _energy_stages(x, k1, k2, k3, h, CA, CAB, n, nx)
+            for i in range(n):
+                for j in range(nx):
+                    x[i, j] += h * (2.0 / 9.0 * k1[i, j] + 1.0 / 3.0 * k2[i, j]
+                                    + 4.0 / 9.0 * k3[i, j])
+            if track_energy:
+                v1 = _energy(x, CA, CAB, n, nx)
+                rs[RS_DRIFT] += (v1 - v0) - h * (2.0 / 9.0 * p1 + 1.0 / 3.0 * p2 + 4.0 / 9.0 * p3)
+                rs[RS_THROUGHPUT] += h * (2.0 / 9.0 * abs(p1) + 1.0 / 3.0 * abs(p2)
+                                          + 4.0 / 9.0 * abs(p3))
+            if last:
+                break
+            src = x
+        f_s, y_s, ydot_s = _rates(src, u, A, B, C, CA, CA2, CAB, M, coul, vf, model, p, env_mode,
+                                  touching, env, dst, work, n, nx)
+        if stage == 0:
+            F = f_s
+        elif stage == 3:
+            F_end = f_s
+            y_end = y_s
+            ydot_end = ydot_s
+        stage += 1
+    if last:
         # the torques change after this step: its end derivative is not needed, only the
         # end force, height and rate; the state part stays for the next step
         y_end, ydot_end, djqd, s_inv = _rates_state(x, C, CA, CA2, CAB, M, coul, vf, model, p,
@@ -662,10 +692,6 @@ def _rk3(x, u, h, A, B, C, CA, CA2, CAB, M, coul, vf, model, p, env_mode, active
         work[W_FLAGS, W_CACHED] = 1.0
         rs[RS_VALID] = 0.0
     else:
-        F_end, y_end, ydot_end = robot_rates(
-            x, u, A, B, C, CA, CA2, CAB, M, coul, vf, model, p, env_mode, touching, env, k1,
-            work
-        )
         rs[RS_VALID] = 1.0
     rs[RS_FORCE] = F_end
     rs[RS_Y] = y_end
