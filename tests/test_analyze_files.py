@@ -218,9 +218,9 @@ def test_two_analyses_updating_one_file_at_once_lose_nothing(made, tmp_path):
 
 def test_an_output_the_write_would_refuse_is_refused_before_the_work(made, tmp_path,
                                                                       monkeypatch):
-    """A file of another kind, a read-only analysis file, a folder: one line, exit 2,
-    before any simulation (the bisections are replaced by a function failing the test),
-    and the file untouched."""
+    """A file of another kind, a read-only analysis file, a folder as --out, and a file
+    as (or above) the --plot folder: one line, exit 2, before any simulation (the
+    bisections are replaced by a function failing the test), and the file untouched."""
     from typer.testing import CliRunner
 
     import frfid.analyze.workflow as workflow
@@ -242,6 +242,12 @@ def test_an_output_the_write_would_refuse_is_refused_before_the_work(made, tmp_p
         r = CliRunner().invoke(app, _args(made.params, out))
         assert_user_error(r, str(out), text)
         assert before is None or out.read_bytes() == before
+    # the figures' folder: a file, or below a file
+    for plot in (other, other / "plots"):
+        args = [a for a in _args(made.params, tmp_path / "new.h5") if a != "--no-plot"]
+        r = CliRunner().invoke(app, [*args, "--plot", str(plot)])
+        assert_user_error(r, f"--plot {plot}", f"{other} exists and is not a folder")
+    assert not (tmp_path / "new.h5").exists()
 
 
 def test_a_figure_that_cannot_be_written_is_one_line_and_no_half_png(made, tmp_path,

@@ -6,6 +6,7 @@ prints); the report is a JSON-ready dict.
 
 from __future__ import annotations
 
+import contextlib
 import math
 from collections.abc import Callable
 from pathlib import Path
@@ -63,10 +64,22 @@ def _save_figure(draw: Callable[[], Any], out: Path, plot_dir: Path | None,
     except OSError as exc:
         text = str(write_error(png, exc)).removesuffix("; nothing was changed")
         raise FrfidError(f"{text}; the figure was not written (an older one is kept), the "
-                         f"results were (in {out}); --no-plot draws none") from None
+                         f"results were (in {out})") from None
     finally:
-        tmp.unlink(missing_ok=True)
+        with contextlib.suppress(OSError):
+            tmp.unlink()
     return str(png)
+
+
+def _check_outputs(out: Path, plot_dir: Path | None, plots: bool) -> None:
+    """Before any work: the results file (:func:`check_out`) and the figures' folder."""
+    check_out(out)
+    folder = there = _plot_dir(Path(out), plot_dir)
+    while not there.exists() and there != there.parent:
+        there = there.parent
+    if plots and not there.is_dir():
+        raise FrfidError(f"plot_dir {folder}: {there} exists and is not a folder; expected "
+                         "a folder for the figures", parameter="plot_dir")
 
 
 def run_zwidth(
@@ -126,7 +139,7 @@ def run_zwidth(
     """
     doc, source = load_params(params)
     p = zwidth_params(doc, source)
-    check_out(out)
+    _check_outputs(out, plot_dir, plots)
     rob = load_robot(robot)
     if rate_hz is not None and not (np.isfinite(rate_hz) and rate_hz > 0):
         raise FrfidError(f"rate_hz {rate_hz}: expected a positive number of Hz",
@@ -347,7 +360,7 @@ def run_transparency(
 
     doc, source = load_params(params)
     p = transparency_params(doc, source)
-    check_out(out)
+    _check_outputs(out, plot_dir, plots)
     inputs = load_models(models, master_path, slave_path)
     tp = linear_two_port(load_scenario(p.scenario), inputs.master, inputs.slave,
                          inputs.models, plant or p.plant)
@@ -414,7 +427,7 @@ def run_delay(
 
     doc, source = load_params(params)
     p = delay_params(doc, source)
-    check_out(out)
+    _check_outputs(out, plot_dir, plots)
     scenario = load_scenario(p.scenario)
     inputs = load_models(models, master_path, slave_path)
     envs = list(p.environments)
