@@ -118,6 +118,8 @@ def _link_packages(root: Path, path: Path) -> None:
     path.mkdir(parents=True, exist_ok=True)
     for name, folder in PACKAGES.items():
         link = path / name
+        if link.is_symlink() and Path(os.readlink(link)) != root / folder:
+            link.unlink()  # a workdir used from another checkout before
         if not link.is_symlink():
             link.symlink_to(root / folder, target_is_directory=True)
 
@@ -172,7 +174,8 @@ def check_imports(tree: Tree) -> None:
     out = subprocess.run([sys.executable, "-P", "-c", code], env=tree.env(), cwd=tree.cwd,
                          capture_output=True, text=True, check=True).stdout
     for name, got in zip(PACKAGES, json.loads(out), strict=True):
-        if Path(got) != tree.path / name:
+        if Path(got) != tree.path / name or not (tree.path / name).resolve().is_relative_to(
+                tree.root.resolve()):
             raise SystemExit(f"error: {tree.label} imports {name} from {got}, "
                              f"not {tree.path / name}")
 
