@@ -46,7 +46,8 @@ max_substep_s = 5e-4
 """
 
 # `frfid ...` with hooks in the analysis file's writer (frfid.analyze.store):
-# HOOK_BEFORE   created when the write is called (before any lock is taken);
+# HOOK_WAIT     the write waits for this file before it starts;
+# HOOK_BEFORE   created when the write starts (before any lock is taken);
 # HOOK_INSIDE   created inside the write (the temporary copy open, the group being
 #               written), which then waits for HOOK_HOLD and sleeps HOOK_SLEEP_S.
 _DRIVER = """
@@ -55,7 +56,8 @@ _DRIVER = """
     import frfid.analyze.store as store
     from frfid_cli.app import main
 
-    hook = {k: os.environ.get("HOOK_" + k) for k in ("BEFORE", "INSIDE", "HOLD", "SLEEP_S")}
+    hook = {k: os.environ.get("HOOK_" + k)
+            for k in ("WAIT", "BEFORE", "INSIDE", "HOLD", "SLEEP_S")}
 
     def wait(path):
         while not Path(path).exists():
@@ -75,6 +77,8 @@ _DRIVER = """
     real_write = store.write_group
 
     def write_group(*args, **kwargs):
+        if hook["WAIT"]:
+            wait(hook["WAIT"])
         if hook["BEFORE"]:
             Path(hook["BEFORE"]).write_text("")
         return real_write(*args, **kwargs)
@@ -196,15 +200,14 @@ def test_two_analyses_creating_one_file_at_once_both_land(made, tmp_path):
 
 
 def test_two_analyses_updating_one_file_at_once_lose_nothing(made, tmp_path):
-    """A holds the file's lock inside its update until B is about to write: B waits for
-    the lock and updates A's result (no lost update); the group of an earlier command
-    is kept by both."""
+    """A holds the file's lock inside its update until B, which starts its write only
+    then, is about to write: B waits for the lock and updates A's result (no lost
+    update); the group of an earlier command is kept by both."""
     path = tmp_path / "a.h5"
     write_group(path, "/kept", lambda g: g.create_dataset("x", data=[1.0, 2.0]))
     a_in, b_before = tmp_path / "a_in", tmp_path / "b_before"
     a = _start(_args(made.params, path, "master"), INSIDE=a_in, HOLD=b_before, SLEEP_S=0.5)
-    assert wait_for(a_in, a, timeout_s=180), _finish(a)
-    b = _start(_args(made.params, path, "slave"), BEFORE=b_before)
+    b = _start(_args(made.params, path, "slave"), WAIT=a_in, BEFORE=b_before)
     results = [_finish(a), _finish(b)]
     assert [r.exit_code for r in results] == [0, 0], results
     assert _groups(path) == {"kept/x", "zwidth/master", "zwidth/slave"}
