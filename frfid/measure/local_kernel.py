@@ -1,5 +1,6 @@
-"""Compiled LPM line kernel: the local polynomial fits of a block of lines, several
-half-widths in one pass (used by :mod:`frfid.measure.local`).
+"""Compiled LPM and LRM line kernels: the local polynomial fits of a block of lines,
+several half-widths in one pass, and the local rational fits per line (used by
+:mod:`frfid.measure.local`; :func:`_lrm_lines` is described there).
 
 For each experiment e, line k and candidate half-width n the kernel forms the window
 moments that make the LPM normal equations (``sum |D|^2 r^q``, ``sum D^* r^q``,
@@ -16,7 +17,8 @@ choice among the candidates and the closed-loop assembly per line
 (:func:`frfid.jitcache.compiled`): numpy spends most of the time of these tiny per-line
 systems in array overhead (``np.linalg.solve`` on stacks costs 10-50 us per 6 x 6 matrix).
 ``FRFID_NO_NUMBA=1`` runs ``local._lpm_block`` per half-width instead (same numbers to
-rounding).
+rounding). The default degree on 6 channels (a 3-joint rig) gets its own compiled copy
+with those constants (:func:`_lpm_lines_r2c6`).
 """
 
 from __future__ import annotations
