@@ -108,6 +108,12 @@ class Tree:
         return env
 
 
+def _fail(message: str) -> None:
+    """A one-line error on stderr, exit status 2."""
+    print(message, file=sys.stderr)
+    raise SystemExit(2)
+
+
 def _git(*args: str) -> str:
     return subprocess.run(["git", "-C", str(REPO), *args], capture_output=True, text=True,
                           check=True).stdout.strip()
@@ -126,7 +132,11 @@ def _link_packages(root: Path, path: Path) -> None:
 
 def extract(rev: str, workdir: Path, fresh: bool = False) -> Tree:
     """``rev``'s frfid, cli, data and bench into ``workdir/<sha>`` (kept for re-runs)."""
-    sha = _git("rev-parse", "--verify", f"{rev}^{{commit}}")
+    try:
+        sha = _git("rev-parse", "--verify", "--quiet", f"{rev}^{{commit}}")
+    except subprocess.CalledProcessError:
+        _fail(f"error: {rev}: neither a commit of {REPO} nor a bench stage "
+              f"(stages: {', '.join(_stages(REPO))})")
     base = workdir / sha[:12]
     root = base / "tree"
     if fresh or not (base / "complete").exists():
@@ -176,8 +186,7 @@ def check_imports(tree: Tree) -> None:
     for name, got in zip(PACKAGES, json.loads(out), strict=True):
         if Path(got) != tree.path / name or not (tree.path / name).resolve().is_relative_to(
                 tree.root.resolve()):
-            raise SystemExit(f"error: {tree.label} imports {name} from {got}, "
-                             f"not {tree.path / name}")
+            _fail(f"error: {tree.label} imports {name} from {got}, not {tree.path / name}")
 
 
 def run_stage(tree: Tree, stage: str, flags: list[str], log: Path) -> tuple[str, float]:
