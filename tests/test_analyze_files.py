@@ -60,7 +60,10 @@ _DRIVER = """
             for k in ("WAIT", "BEFORE", "INSIDE", "HOLD", "SLEEP_S")}
 
     def wait(path):
+        deadline = time.monotonic() + 300
         while not Path(path).exists():
+            if time.monotonic() > deadline:
+                sys.exit(f"hook: {path} did not appear in 300 s")
             time.sleep(0.02)
 
     real_attr = store.write_json_attr
@@ -94,16 +97,37 @@ def _args(params: Path, out: Path, robot: str = "slave") -> list[str]:
             "--out", str(out), "--no-plot", "--workers", "1", "--json"]
 
 
+_CHILDREN: list[subprocess.Popen] = []
+
+
+@pytest.fixture(autouse=True)
+def _no_child_left():
+    """A test that fails while a child waits in its hook kills the child."""
+    yield
+    while _CHILDREN:
+        proc = _CHILDREN.pop()
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+
+
 def _start(args: list[str], preexec=None, **hooks: Path | float) -> subprocess.Popen:
     env = {**os.environ, **{f"HOOK_{k}": str(v) for k, v in hooks.items()}}
-    return subprocess.Popen([sys.executable, "-c", textwrap.dedent(_DRIVER), *args],
+    proc = subprocess.Popen([sys.executable, "-c", textwrap.dedent(_DRIVER), *args],
                             cwd=REPO, env=env, preexec_fn=preexec, text=True,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    _CHILDREN.append(proc)
+    return proc
 
 
-def _finish(proc: subprocess.Popen) -> SimpleNamespace:
-    """The ended child as a CliRunner-like result (for assert_user_error)."""
-    out, err = proc.communicate(timeout=180)
+def _finish(proc: subprocess.Popen, timeout_s: float = 180) -> SimpleNamespace:
+    """The ended child as a CliRunner-like result (for assert_user_error); a child still
+    running after ``timeout_s`` is killed (exit -9)."""
+    try:
+        out, err = proc.communicate(timeout=timeout_s)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        out, err = proc.communicate()
     return SimpleNamespace(exit_code=proc.returncode, stdout=out, stderr=err)
 
 
@@ -166,7 +190,7 @@ def test_killed_mid_write_leaves_the_old_file_whole(made, tmp_path, sig):
     path, before = _copy(made, tmp_path)
     inside = tmp_path / "inside"
     proc = _start(_args(made.params, path), INSIDE=inside, HOLD=tmp_path / "never")
-    assert wait_for(inside, proc, timeout_s=180), _finish(proc)
+    assert wait_for(inside, proc, timeout_s=180), _finish(proc, timeout_s=1)
     assert len(temps(tmp_path)) == 1
     proc.send_signal(sig)
     r = _finish(proc)
