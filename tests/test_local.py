@@ -208,7 +208,8 @@ def test_sparse_multisine_grid_is_refused_naming_welch():
     d = _multisine_record(4)
     u, y = _closed_loop(d)
     for method in ("lpm", "lrm"):
-        with pytest.raises(FrfidError, match=r"leaves 7\d% of the lines.*--estimator welch"):
+        with pytest.raises(FrfidError, match=r"leaves 7\d% of the lines.*`estimator` welch"
+                           r" with `excitation_kind` multisine"):
             estimate_frf(d[None], u[None, :, None], y[None, :, None], FS, method=method,
                          band_hz=band)
     with pytest.raises(FrfidError, match="sparse grid"):

@@ -481,9 +481,9 @@ def _refuse_sparse_grid(power, window_power, settings: LocalSettings, label: str
                 f"{where}the excitation leaves {share:.0%} of the lines of the band unexcited"
                 f" (below {SPARSE_LINE_POWER:g} of their window's mean power; experiment"
                 f" {e + 1}): a multisine on a sparse grid, where {settings.method.upper()}'s"
-                " local fit is rank-deficient; use --estimator welch with"
-                " --excitation-kind multisine --period <s> (periods averaged on the excited"
-                " lines)"
+                " local fit is rank-deficient; use `estimator` welch with"
+                " `excitation_kind` multisine and `period_s` <s> (periods averaged on the"
+                " excited lines)"
             )
 
 
