@@ -682,7 +682,6 @@ def finite_or_none(value: Any) -> float | None:
     return v if np.isfinite(v) else None
 
 
-
 def describe_tunes(path: str | Path) -> dict[str, dict[str, Any]]:
     """A JSON-ready summary of every ``/tune/joint<k>`` (what ``frfid show`` prints).
 
