@@ -11,7 +11,14 @@ each a fresh process:
 - warm: the same cache folder, now filled, ``--force``: the same work without compiles
   (the baseline the ratio is against);
 - rerun: warm cache and no ``--force``: the measurements are reused (the README's first
-  command run a second time).
+  command run a second time);
+- new venv: a new virtual environment (``python -m venv --system-site-packages``, the
+  dependencies seen through the system site) with frfid installed into it from this source
+  tree, not editable (``pip install --no-deps``: its own copy under site-packages, new
+  paths and file times), run with the same numba cache, ``--force``: the issue's "first run
+  in a new venv" on a machine that ran frfid before (the kernel cache is keyed by the
+  kernel sources' digest, not by where they are installed, so it survives a reinstall).
+  The install itself is timed and printed apart; ``--no-venv`` skips this run.
 
 Prints wall time of the whole process and each stage's time beside each other, and
 cold / warm. The measurement length is 10 s per joint instead of the default 100 s to keep
@@ -28,15 +35,17 @@ import tempfile
 import time
 from pathlib import Path
 
+REPO = Path(__file__).resolve().parents[1]
 ARGS = ["pipeline", "--duration", "10", "--no-plot", "--json"]
 
 
-def _run(folder: Path, cache: Path, force: bool) -> tuple[float, dict]:
+def _run(folder: Path, cache: Path, force: bool,
+         python: str = sys.executable) -> tuple[float, dict]:
     env = {**os.environ, "NUMBA_CACHE_DIR": str(cache)}
     for name in ("FRFID_NO_NUMBA", "FRFID_CACHE_DIR", "FRFID_NUMBA_USER_CACHE",
                  "FRFID_BACKGROUND_COMPILE"):
         env.pop(name, None)  # a truly empty cache, frfid's defaults
-    cmd = [sys.executable, "-c", "from frfid_cli.app import main; main()", *ARGS]
+    cmd = [python, "-c", "from frfid_cli.app import main; main()", *ARGS]
     if force:
         cmd.append("--force")
     t0 = time.perf_counter()
@@ -47,7 +56,27 @@ def _run(folder: Path, cache: Path, force: bool) -> tuple[float, dict]:
     return wall, json.loads(proc.stdout)
 
 
-def main() -> list[dict]:
+def _new_venv(where: Path) -> str:
+    """A new venv at ``where`` with this source tree installed into it (not editable).
+
+    Returns its python. The dependencies come from the system site (as the calling
+    interpreter has them); pip builds frfid's wheel in its isolated build environment.
+    """
+    subprocess.run([sys.executable, "-m", "venv", "--system-site-packages", str(where)],
+                   check=True)
+    python = str(where / "bin" / "python")
+    subprocess.run([python, "-m", "pip", "install", "-q", "--no-deps", str(REPO)],
+                   check=True)
+    probe = subprocess.run([python, "-c", "import frfid; print(frfid.__file__)"],
+                           capture_output=True, text=True, check=True, cwd=where)
+    installed = Path(probe.stdout.strip()).resolve()
+    if REPO in installed.parents:
+        raise SystemExit(f"the new venv imports frfid from the source tree ({installed})")
+    return python
+
+
+def main(argv: list[str] | None = None) -> list[dict]:
+    argv = sys.argv[1:] if argv is None else argv
     with tempfile.TemporaryDirectory(prefix="frfid-bench-") as tmp:
         folder, cache = Path(tmp) / "run", Path(tmp) / "numba-cache"
         folder.mkdir()
@@ -56,8 +85,17 @@ def main() -> list[dict]:
         for name, force in (("cold", True), ("warm", True), ("rerun", False)):
             runs[name] = _run(folder, cache, force)
             print(f"  {name}: {runs[name][0]:.1f} s", flush=True)
+        if "--no-venv" not in argv:
+            t0 = time.perf_counter()
+            python = _new_venv(Path(tmp) / "venv")
+            print(f"  new venv created and frfid installed in it: "
+                  f"{time.perf_counter() - t0:.1f} s (not counted)", flush=True)
+            runs["new venv"] = _run(folder, cache, True, python)
+            print(f"  new venv: {runs['new venv'][0]:.1f} s", flush=True)
     stages = ["measure", "fit", "tune", "simulate"]
-    print(f"{'':24}" + "".join(f"{n:>10}" for n in runs) + f"{'cold/warm':>11}")
+    venv = "new venv" in runs
+    print(f"{'':24}" + "".join(f"{n:>10}" for n in runs) + f"{'cold/warm':>11}"
+          + (f"{'venv/warm':>11}" if venv else ""))
     rows = [("process wall (s)", {n: w for n, (w, _) in runs.items()})]
     for st in stages:
         rows.append((f"  {st} (s)", {n: r["timing_s"].get(st, float("nan"))
@@ -68,13 +106,21 @@ def main() -> list[dict]:
         n: r["simulate"]["timing_all"].get("jit_load_s", float("nan"))
         for n, (_, r) in runs.items()}))
     for label, vals in rows:
-        ratio = vals["cold"] / vals["warm"] if vals["warm"] > 0 else float("nan")
-        print(f"{label:24}" + "".join(f"{vals[n]:>10.2f}" for n in runs) + f"{ratio:>10.1f}x")
+        ratios = [vals[n] / vals["warm"] if vals["warm"] > 0 else float("nan")
+                  for n in ("cold", "new venv") if n in runs]
+        print(f"{label:24}" + "".join(f"{vals[n]:>10.2f}" for n in runs)
+              + "".join(f"{r:>10.1f}x" for r in ratios))
     reused = runs["rerun"][1].get("reused", {})
     print(f"rerun reused the measurements: {reused}")
-    print("baseline: warm (same work, numba cache filled); cold = fresh NUMBA_CACHE_DIR")
-    return [{"task": "pipeline cold (fresh numba cache)", "frfid": runs["cold"][0],
+    print("baseline: warm (same work, numba cache filled); cold = fresh NUMBA_CACHE_DIR; "
+          "new venv = a new venv and install, the cache of the earlier install")
+    rows = [{"task": "pipeline cold (fresh numba cache)", "frfid": runs["cold"][0],
              "baseline": runs["warm"][0], "baseline_name": "warm"}]
+    if venv:
+        rows.append({"task": "pipeline first run in a new venv", "frfid": runs["new venv"][0],
+                     "baseline": runs["warm"][0], "baseline_name": "warm",
+                     "target_s": 1.5 * runs["warm"][0]})
+    return rows
 
 
 if __name__ == "__main__":
