@@ -168,8 +168,12 @@ def fit(
     for name, reason in fits.skipped.items():
         err_console.print(f"frfid: warning: {name} not fitted: {spelled(reason)}",
                           markup=False)
-    note = " (replaced the earlier /fit)" if res.replaced else ""
-    console.print(f"wrote {path}:/fit{note}", markup=False)
+    if res.rewritten:
+        note = " (replaced the earlier /fit)" if res.replaced else ""
+        console.print(f"wrote {path}:/fit{note}", markup=False)
+    else:
+        console.print(f"kept {path}:/fit (the same fit as the earlier one; file not rewritten)",
+                      markup=False)
     for p in res.plots:
         console.print(f"wrote {p}", markup=False)
 

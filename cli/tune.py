@@ -151,7 +151,10 @@ def tune(
     if res.problems:
         fail(spelled("not saved: " + "; ".join(res.problems)))
     if not json_out:
-        if res.saved:
+        if res.saved and not res.rewritten:
+            console.print(f"kept {path}:/tune (the same design as the earlier one; file not"
+                          " rewritten)", markup=False)
+        elif res.saved:
             replaced = res.replaced
             note = f" (replaced {', '.join('/tune/' + n for n in replaced)})" if replaced else ""
             console.print(f"wrote {path}:/tune{note}", markup=False)

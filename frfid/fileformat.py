@@ -56,6 +56,7 @@ from frfid.inputkind import read_input_kind
 from frfid.util import json_default
 
 __all__ = [
+    "file_version",
     "FORMAT_NAME",
     "FORMAT_VERSION",
     "LOCK_TIMEOUT_S",
@@ -667,6 +668,25 @@ def update_file(path: str | Path, change: Callable[[h5py.File], None],
 
 #: Attributes and datasets an update rewrites with the same meaning on every run.
 _TIMESTAMPS = frozenset({"created"})
+
+
+def file_version(path: str | Path) -> tuple[int, int, int]:
+    """An identity of a file's current version: (device, inode, modification time in ns).
+
+    :func:`update_file` replaces a file by a new one (another inode), so the identity taken
+    before and after an update differs exactly when the update wrote the file; an update
+    that ``keep_unchanged`` found to give the same content leaves it equal. A symbolic link
+    is followed, as :func:`update_file` follows it.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> with tempfile.NamedTemporaryFile() as f:
+    ...     file_version(f.name) == file_version(f.name)
+    True
+    """
+    st = os.stat(path)
+    return st.st_dev, st.st_ino, st.st_mtime_ns
 
 
 def feed_content(h: Any, source: h5py.Group, roots: tuple[str, ...] | None = None, *,

@@ -88,18 +88,25 @@ class FitStageResult:
         An earlier ``/fit`` was replaced.
     plots : list of Path
         Figures written.
+    rewritten : bool
+        The file was written. False when the new ``/fit`` equals the earlier one (a re-run
+        on the same measurement with the same settings): the file, its timestamps and its
+        modification time are kept (:func:`frfid.fileformat.update_file`,
+        ``keep_unchanged``).
     """
 
     path: Path
     fits: Any
     replaced: bool
     plots: list[Path] = field(default_factory=list)
+    rewritten: bool = True
 
     def to_json(self) -> dict[str, Any]:
         """The run as a JSON-serialisable dict (what ``frfid fit --json`` prints)."""
         return {
             "file": str(self.path),
             "replaced": self.replaced,
+            "rewritten": self.rewritten,
             "fits": [r.summary() for r in self.fits.results],
             "skipped": self.fits.skipped,
             "plots": [str(p) for p in self.plots],
@@ -135,7 +142,7 @@ def run_fit(
     >>> res = run_fit("data/slave.h5", FitOptions(force=True))  # doctest: +SKIP
     >>> res.fits.results[0].value("K")  # doctest: +SKIP
     """
-    from frfid.fileformat import check_updatable, content_stamp, read_frf
+    from frfid.fileformat import check_updatable, content_stamp, file_version, read_frf
     from frfid.fit.api import fit_file, load_weights
     from frfid.fit.band import parse_exclude
     from frfid.fit.store import has_fit, write_fits
@@ -163,5 +170,7 @@ def run_fit(
         from frfid.fit.plots import plot_file_fits
 
         plots = plot_file_fits(fits, frf, o.plot_dir)
+    before = file_version(path)
     replaced = write_fits(fits, force=o.force, stamp=stamp)
-    return FitStageResult(path=path, fits=fits, replaced=replaced, plots=plots)
+    return FitStageResult(path=path, fits=fits, replaced=replaced, plots=plots,
+                          rewritten=file_version(path) != before)

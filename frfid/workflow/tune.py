@@ -82,6 +82,11 @@ class TuneStageResult:
     problems : list of str
         Why a controller is not acceptable (then nothing was saved).
     plots : list of Path
+    rewritten : bool
+        The file was written. False when nothing was saved, or when the new ``/tune``
+        groups equal the earlier ones (a re-run with the same fit and settings): the file,
+        its timestamps and its modification time are kept
+        (:func:`frfid.fileformat.update_file`, ``keep_unchanged``).
     """
 
     path: Path
@@ -90,6 +95,7 @@ class TuneStageResult:
     replaced: list[str] = field(default_factory=list)
     problems: list[str] = field(default_factory=list)
     plots: list[Path] = field(default_factory=list)
+    rewritten: bool = False
 
     def to_json(self) -> dict[str, Any]:
         """The run as a JSON-serialisable dict (what ``frfid tune --json`` prints)."""
@@ -99,6 +105,7 @@ class TuneStageResult:
             "file": str(self.path),
             "saved": self.saved,
             "replaced": self.replaced,
+            "rewritten": self.rewritten,
             "joints": [{**r.summary(), "step": step_metrics(r)} for r in self.results],
             "problems": self.problems,
             "plots": [str(p) for p in self.plots],
@@ -161,7 +168,7 @@ def run_tune(
         raise FrfidError(f"{path}: file not found (make it with frfid measure, then frfid fit)")
     spec = DesignSpec(o.bandwidth_hz, o.phase_margin_deg, o.integrator_ratio, o.lowpass_ratio,
                       o.max_lead_ratio)
-    from frfid.fileformat import content_stamp
+    from frfid.fileformat import content_stamp, file_version
 
     stamp = content_stamp(path, ("frf", "fit"))  # before the read: see write_tunes
     plants = read_joint_plants(path, None if o.joint is None else [o.joint], o.min_coherence)
@@ -184,9 +191,10 @@ def run_tune(
         plots = [plot_tune(r, Path(o.plot_dir) / f"tune_{r.plant.name}.png") for r in results]
     problems = [p for r in results for p in r.problems]
     replaced: list[str] = []
-    saved = False
+    saved = rewritten = False
     if not problems and not o.dry_run:
+        before = file_version(path)
         replaced = write_tunes(path, results, force=o.force, stamp=stamp)
-        saved = True
+        saved, rewritten = True, file_version(path) != before
     return TuneStageResult(path=path, results=results, saved=saved, replaced=replaced,
-                           problems=problems, plots=plots)
+                           problems=problems, plots=plots, rewritten=rewritten)
