@@ -114,7 +114,43 @@ def main(argv: list[str] | None = None) -> None:
     except BaseException as exc:  # noqa: BLE001 - Ctrl-C / SIGTERM, see _interrupted
         _interrupted(exc)
         raise
+    if argv is None:  # the process's own command line: the process is ours to end
+        _exit_without_teardown(code)
     sys.exit(code)
+
+
+def _exit_without_teardown(code: int) -> None:
+    """End the process with ``code`` as Python's shutdown would, without its teardown.
+
+    The interpreter's shutdown first waits for the non-daemon threads (``threading``'s
+    shutdown, which also stops idle thread pools) and runs the ``atexit`` functions
+    (logging's flush, ``weakref.finalize``, frfid's background-compile stop, a
+    coverage or module-list dump); both happen here, then the standard streams are
+    flushed and the process exits. What is skipped is the rest: every module's
+    namespace cleared, several full garbage collections of ~10^5 objects, numba's and
+    LLVM's destructors. After a ``frfid measure`` that costs 0.5-0.8 s of CPU on the
+    development machine for nothing (every file frfid writes is closed, synced and
+    renamed before the command returns; issue 15 item 4). Skipped under a profiler or
+    tracer (``python -m cProfile`` writes its report after ``main`` returns) and when
+    the private hooks it calls are missing (another Python): then ``sys.exit``.
+    """
+    import atexit
+    import os
+    import threading
+
+    shutdown = getattr(threading, "_shutdown", None)
+    run_exitfuncs = getattr(atexit, "_run_exitfuncs", None)
+    if (shutdown is None or run_exitfuncs is None or sys.getprofile() is not None
+            or sys.gettrace() is not None):
+        sys.exit(code)
+    shutdown()
+    run_exitfuncs()
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError, AttributeError):  # a closed pipe: as Python's exit
+            code = code or 120
+    os._exit(code)
 
 
 def _run(argv: list[str] | None) -> int:

@@ -139,3 +139,43 @@ def test_a_command_run_alone_reports_usage_errors_like_the_whole_application(cap
     err = capsys.readouterr().err
     assert "Usage: frfid show" in err and err.strip().splitlines()[-1].startswith(
         "frfid: error: frfid show:")
+
+
+_EXIT_PROBE = """
+import atexit, sys, threading, time
+from frfid_cli.app import main
+
+class Teardown:
+    def __del__(self):  # runs only in the interpreter's teardown of this module
+        sys.__stderr__.write("TEARDOWN\\n")
+
+probe = Teardown()
+late = []
+worker = threading.Thread(target=lambda: (time.sleep(0.3), late.append(1)))
+worker.start()  # a non-daemon thread still working when the command returns
+atexit.register(lambda: print("ATEXIT", len(late)))
+sys.argv[0] = "frfid"
+main()
+"""
+
+
+@pytest.mark.parametrize(("argv", "code", "out"), [
+    (["--version"], 0, "frfid "),
+    (["measure", "--robot", "nosuch"], 2, ""),
+])
+def test_the_console_entry_ends_the_process_without_teardown(tmp_path, argv, code, out) -> None:
+    """Run as the console script (``main()`` reading the process's command line), frfid
+    waits for the non-daemon threads, runs the atexit functions, flushes its output and
+    exits with the command's status, skipping the interpreter's teardown (issue 15
+    item 4); ``main(argv)`` keeps raising SystemExit (the tests above)."""
+    import subprocess
+    import sys
+
+    proc = subprocess.run([sys.executable, "-c", _EXIT_PROBE, *argv], capture_output=True,
+                          text=True, cwd=tmp_path, timeout=120)
+    assert proc.returncode == code, proc.stderr
+    assert proc.stdout.startswith(out)
+    assert proc.stdout.rstrip().endswith("ATEXIT 1")  # the thread finished, then atexit
+    assert "TEARDOWN" not in proc.stderr
+    if code:
+        assert proc.stderr.strip().splitlines()[-1].startswith("frfid: error: ")
