@@ -18,7 +18,9 @@ each a fresh process:
   paths and file times), run with the same numba cache, ``--force``: the issue's "first run
   in a new venv" on a machine that ran frfid before (the kernel cache is keyed by the
   kernel sources' digest, not by where they are installed, so it survives a reinstall).
-  The install itself is timed and printed apart; ``--no-venv`` skips this run.
+  The install itself is timed and printed apart; ``--no-venv`` skips this run. The new
+  venv's first command is ``frfid simulate`` (on the files the runs before wrote), timed
+  beside the same command of this install (warm).
 
 Prints wall time of the whole process and each stage's time beside each other, and
 cold / warm. The measurement length is 10 s per joint instead of the default 100 s to keep
@@ -37,15 +39,18 @@ from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
 ARGS = ["pipeline", "--duration", "10", "--no-plot", "--json"]
+# the new venv's first command; its files (data/, from the runs before) exist, so it
+# simulates only
+SIMULATE = ["simulate", "--no-plot", "--json"]
 
 
 def _run(folder: Path, cache: Path, force: bool,
-         python: str = sys.executable) -> tuple[float, dict]:
+         python: str = sys.executable, args: list[str] = ARGS) -> tuple[float, dict]:
     env = {**os.environ, "NUMBA_CACHE_DIR": str(cache)}
     for name in ("FRFID_NO_NUMBA", "FRFID_CACHE_DIR", "FRFID_NUMBA_USER_CACHE",
                  "FRFID_BACKGROUND_COMPILE"):
         env.pop(name, None)  # a truly empty cache, frfid's defaults
-    cmd = [python, "-c", "from frfid_cli.app import main; main()", *ARGS]
+    cmd = [python, "-c", "from frfid_cli.app import main; main()", *args]
     if force:
         cmd.append("--force")
     t0 = time.perf_counter()
@@ -90,6 +95,10 @@ def main(argv: list[str] | None = None) -> list[dict]:
             python = _new_venv(Path(tmp) / "venv")
             print(f"  new venv created and frfid installed in it: "
                   f"{time.perf_counter() - t0:.1f} s (not counted)", flush=True)
+            sims = {"new venv": _run(folder, cache, False, python, SIMULATE)[0],
+                    "warm": _run(folder, cache, False, args=SIMULATE)[0]}
+            print(f"  frfid simulate, the new venv's first command: {sims['new venv']:.1f} s;"
+                  f" warm (this install): {sims['warm']:.1f} s", flush=True)
             runs["new venv"] = _run(folder, cache, True, python)
             print(f"  new venv: {runs['new venv'][0]:.1f} s", flush=True)
     stages = ["measure", "fit", "tune", "simulate"]
@@ -120,6 +129,9 @@ def main(argv: list[str] | None = None) -> list[dict]:
         rows.append({"task": "pipeline first run in a new venv", "frfid": runs["new venv"][0],
                      "baseline": runs["warm"][0], "baseline_name": "warm",
                      "target_s": 1.5 * runs["warm"][0]})
+        rows.append({"task": "simulate first run in a new venv", "frfid": sims["new venv"],
+                     "baseline": sims["warm"], "baseline_name": "warm",
+                     "target_s": 1.5 * sims["warm"]})
     return rows
 
 
