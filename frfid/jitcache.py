@@ -360,10 +360,11 @@ def _keep_running_when_unsaved(cache_class: type, locator: type) -> None:
     cache_class.save_overload = save_overload
 
 
-#: numba's private ``Cache`` members :func:`_load_without_refresh` calls (numba 0.59-0.68);
+#: numba's private ``Cache`` members :func:`_load_without_refresh` calls (numba 0.59-0.68;
+#: also the instance attributes ``_enabled``, ``_cache_file``, ``_impl``);
 #: when one is missing the patch is not applied (a missing one would otherwise be an
 #: AttributeError taken for an unreadable entry: a compile on every run).
-_PRIVATE_LOAD_API = ("load_overload", "_load_overload", "_guard_against_spurious_io_errors")
+_PRIVATE_LOAD_API = ("load_overload", "_index_key", "_guard_against_spurious_io_errors")
 
 
 def _load_without_refresh(cache_class: type, locator: type) -> None:
@@ -385,7 +386,7 @@ def _load_without_refresh(cache_class: type, locator: type) -> None:
         return  # another numba than the one this was written for: keep its own load
     try:
         import numba.cpython.hashing  # noqa: F401 - imported by the load below
-        from numba.core.runtime import rtsys  # noqa: F401
+        from numba.core.runtime import rtsys  # noqa: F401 - started by the load if needed
     except ImportError:
         return
     load = cache_class.load_overload
@@ -395,16 +396,53 @@ def _load_without_refresh(cache_class: type, locator: type) -> None:
         if not isinstance(getattr(impl, "locator", None), locator):
             return load(self, sig, target_context)
         import numba.cpython.hashing  # noqa: F401 - its symbols, as the refresh would
-        from numba.core.runtime import rtsys
 
-        rtsys.initialize(target_context)
         try:
             with self._guard_against_spurious_io_errors():
-                return self._load_overload(sig, target_context)
+                return _rebuild_entry(self, sig, target_context)
         except Exception as exc:  # noqa: BLE001 - any unreadable entry: compile instead
             return _unreadable_entry(self, exc)
 
     cache_class.load_overload = load_overload
+
+
+def _rebuild_entry(cache: Any, sig: Any, target_context: Any) -> Any:
+    """numba's ``Cache._load_overload`` (index key, data file, rebuild), with numba's
+    runtime started only for machine code that calls it.
+
+    ``rtsys.initialize`` (the NRT: ~0.05-0.08 s of CPU, it compiles the runtime's helper
+    module) is needed by code that allocates or counts references; a kernel compiled
+    ``_nrt=False`` (the rig's, the SOS filter's) refers to none of the runtime's symbols
+    (``NRT_*``, ``nrt_*``), and an entry whose object code is not there to look at is
+    treated as needing it. The check reads the cached object code itself, not the
+    options a kernel was compiled with (numba's index key does not include them).
+    """
+    from numba.core.runtime import rtsys
+
+    if not all(hasattr(cache, name) for name in ("_enabled", "_cache_file", "_impl")):
+        rtsys.initialize(target_context)  # another numba's Cache: its own load
+        return cache._load_overload(sig, target_context)
+    if not cache._enabled:
+        return None
+    data = cache._cache_file.load(cache._index_key(sig, target_context.codegen()))
+    if data is None:
+        return None
+    if _calls_runtime(data):
+        rtsys.initialize(target_context)
+    return cache._impl.rebuild(target_context, data)
+
+
+def _calls_runtime(payload: Any) -> bool:
+    """Whether a cache entry's machine code refers to numba's runtime (NRT). The payload
+    is numba's reduced compile result, its first item the library's serialized state
+    ``(name, "object", (object code, bitcode))``; any other shape counts as yes."""
+    try:
+        name, kind, (code, _bitcode) = payload[0]
+    except (TypeError, ValueError, IndexError):
+        return True
+    if kind != "object" or not isinstance(code, bytes):
+        return True
+    return b"nrt_" in code.lower()
 
 
 def _unreadable_entry(cache: Any, exc: Exception) -> None:

@@ -265,7 +265,7 @@ LOAD_PROBE = (
     "if sys.argv[1] == 'refresh':  # numba's own path: every registry installed first\n"
     "    from numba.core.registry import cpu_target\n"
     "    cpu_target.target_context.refresh()\n"
-    "k = j.compiled(lti._sosfilt)\n"
+    "k = j.compiled(lti._sosfilt, _nrt=False)  # as lti.sosfiltfilt compiles it\n"
     "sos = np.array([[0.2, 0.4, 0.2, 1.0, -0.5, 0.25], [1.0, -1.0, 0.0, 1.0, -0.9, 0.0]])\n"
     "x = np.sin(np.arange(2000) * 0.37) + np.cos(np.arange(2000) * 1.3)\n"
     "zi = np.array([[0.1, -0.2], [0.3, 0.0]])\n"
@@ -275,7 +275,9 @@ LOAD_PROBE = (
     "lti._sosfilt(sos, yp, zp)  # the interpreted function\n"
     "print(y.tobytes().hex() == yp.tobytes().hex() and zk.tobytes() == zp.tobytes(),"
     " y.tobytes().hex()[:64], sum(k.stats.cache_hits.values()),"
-    " 'numba.typed.typeddict' in sys.modules)\n"
+    " 'numba.typed.typeddict' in sys.modules,"
+    " __import__('numba.core.runtime', fromlist=['rtsys']).rtsys._init,"
+    " 'numba.np.arrayobj' in sys.modules)\n"
 )
 
 
@@ -304,10 +306,38 @@ def test_a_cached_kernel_loads_without_the_registry_refresh_and_gives_the_same_b
     assert (compiled_first[2], light[2], full[2]) == ("0", "1", "1")
     assert compiled_first[3] == "True"  # the compiler refreshes the registries itself
     assert light[3] == "False" and full[3] == "True"
+    # an allocation-free kernel compiled without the runtime (_nrt=False) loads without
+    # starting numba's runtime or importing its array-allocation module
+    assert light[4:] == ["False", "False"]
+
+
+def test_the_runtime_check_reads_the_machine_code() -> None:
+    """jitcache._calls_runtime, on real numba libraries: a function that allocates refers
+    to the NRT, one compiled _nrt=False that only indexes does not; an entry of another
+    shape counts as needing it."""
+    import numba
+    import numpy as np
+
+    from frfid.jitcache import _calls_runtime
+
+    @numba.njit
+    def allocates(n):
+        return np.zeros(n).sum()
+
+    @numba.njit(_nrt=False)
+    def indexes(x):
+        return x[0] * 2.0
+
+    allocates(3)
+    indexes(np.ones(2))
+    for dispatcher, expected in ((allocates, True), (indexes, False)):
+        (cres,) = dispatcher.overloads.values()
+        assert _calls_runtime((cres.library.serialize_using_object_code(),)) is expected
+    assert _calls_runtime(()) and _calls_runtime((("name", "bitcode", b"x"),))
 
 
 def test_the_cached_load_patch_is_left_out_on_a_numba_without_its_private_members():
-    # the patch calls numba's private Cache._load_overload and its IO guard: on a numba
+    # the patch calls numba's private Cache._index_key and its IO guard: on a numba
     # without them it must keep numba's own load (an AttributeError would be taken for
     # an unreadable entry and every run would compile again)
     from frfid import jitcache
@@ -322,8 +352,8 @@ def test_the_cached_load_patch_is_left_out_on_a_numba_without_its_private_member
         pass
 
     class ThisNumbaCache(OtherNumbaCache):
-        def _load_overload(self, sig, target_context):
-            return "loaded"
+        def _index_key(self, sig, codegen):
+            return "key"
 
         def _guard_against_spurious_io_errors(self):
             return contextlib.nullcontext()

@@ -99,7 +99,8 @@ def _rig_response(robot, d, excited, x0):
     u_out, y_out = np.zeros((d.size, 3)), np.zeros((d.size, 3))
     x = x0[:, : pa_.shape[1]].copy()
     rig._kernel(True)(pa_, pb, pcy, pcv, nx, M, ka, kb, kc, kd, nz, coulomb, v0, sat, quant,
-                      d, excited, np.zeros((d.size, 3)), u_out, y_out, x, np.zeros(kb.shape))
+                      d, excited, np.zeros((d.size, 3)), u_out, y_out, x, np.zeros(kb.shape),
+                      np.zeros((5, max(3, pa_.shape[1], kb.shape[1]))))  # the kernel's scratch
     return y_out, (pcy, pcv)
 
 

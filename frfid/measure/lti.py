@@ -376,7 +376,7 @@ def sosfiltfilt(sos: np.ndarray, x: np.ndarray) -> np.ndarray:
                          f"which is {edge}.")
     ext = np.concatenate((2 * x[0:1] - x[edge:0:-1], x, 2 * x[-1:] - x[-2:-(edge + 2):-1]))
     zi = _sosfilt_zi(sos)
-    kernel = compiled(_sosfilt)
+    kernel = compiled(_sosfilt, _nrt=False)  # allocates nothing: no numba runtime needed
     y = np.array(ext, np.float64, order="C")
     kernel(sos, y, np.ascontiguousarray(zi * y[0]))
     y = np.array(y[::-1], np.float64, order="C")

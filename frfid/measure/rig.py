@@ -403,6 +403,7 @@ def _run(
         if out is None and hand is None:  # reused: deliver returns before the next chunk
             u_buf, y_buf = np.empty((chunk, n)), np.empty((chunk, n))
         x, z = np.zeros((n, m)), np.zeros((n, r))
+        work = np.zeros((5, max(n, m, r)))  # the kernel's scratch (it allocates nothing)
         for c in range(n_chunks):
             if stop is not None and stop.is_set():  # another experiment failed, or a signal
                 raise _CancelledError
@@ -421,7 +422,7 @@ def _run(
                 uk, yk = u_buf[:length], y_buf[:length]
             else:
                 uk, yk = out[0][k, start:end], out[1][k, start:end]
-            kernel(*model, dk[start:end], joint, noise, uk, yk, x, z)
+            kernel(*model, dk[start:end], joint, noise, uk, yk, x, z, work)
             (deliver if hand is None else hand)(k, start, dk[start:end], uk, yk)
         return float(rms), ex.lines_hz, ex.bins
 
@@ -642,7 +643,7 @@ def _build_model(robot: Robot, fs_hz: float, imperfections: bool) -> tuple:
 
 def _closed_loop(
     pa, pb, pcy, pcv, nx, M, ka, kb, kc, kd, nz, coulomb, v0, sat, quant, d, excited, noise,
-    u_out, y_out, x, z,
+    u_out, y_out, x, z, work,
 ):  # pragma: no cover - exercised through both paths in tests
     """A stretch of one experiment of the sampled loop (see the module docstring); fills
     u_out, y_out and advances the plant and controller states x, z in place (so that a
@@ -650,16 +651,15 @@ def _closed_loop(
 
     Shapes: pa (n, m, m), pb/pcy/pcv (n, m), nx (n,), M (n, n), ka (n, r, r), kb/kc (n, r),
     kd/nz (n,), coulomb/sat/quant (n,), d (N,), noise (N, n), u_out/y_out (N, n),
-    x (n, m), z (n, r).
+    x (n, m), z (n, r), work (5, >= max(n, m, r)) scratch: the kernel allocates nothing,
+    so it is compiled without numba's runtime (:func:`_kernel`).
     """
     n = pa.shape[0]
-    m = pa.shape[1]
-    r = ka.shape[1]
-    xn = np.zeros(m)
-    zn = np.zeros(r)
-    ym = np.zeros(n)
-    vel = np.zeros(n)
-    u = np.zeros(n)
+    xn = work[0]
+    zn = work[1]
+    ym = work[2]
+    vel = work[3]
+    u = work[4, :n]  # its length is the joints' (joint_torque sums over it)
     for k in range(d.shape[0]):
         for i in range(n):
             yi = 0.0
@@ -704,4 +704,10 @@ def _closed_loop(
 
 
 def _kernel(use_numba: bool) -> Callable:
-    return compiled(_closed_loop, helpers=("_joint_torque",)) if use_numba else _closed_loop
+    """The rig's kernel, compiled without numba's runtime (``_nrt=False``: it allocates
+    nothing and only indexes its arguments), so that loading it from the cache in a fresh
+    process needs neither the runtime's start-up nor numba's array-allocation module
+    (:func:`frfid.jitcache.compiled`), or the interpreted function."""
+    if not use_numba:
+        return _closed_loop
+    return compiled(_closed_loop, helpers=("_joint_torque",), _nrt=False)
