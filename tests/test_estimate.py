@@ -393,3 +393,24 @@ def test_inf_and_nan_anywhere_are_refused():
         args = (d, bad, y) if name == "input" else (d, u, bad)
         with pytest.raises(FrfidError, match=f"{name}: expected finite"):
             estimate_frf(*args, 1000.0, settings=SpectralSettings(nperseg=512))
+
+
+@pytest.mark.parametrize("chunk", [700, 4100])
+def test_checks_see_one_differing_sample_anywhere(chunk):
+    """WelchAccumulator.checks() (the O(1)-pass input check, from sum |v - first sample|)
+    says a channel varies exactly when numpy's max > min, wherever the one differing sample
+    is (first sample, a segment, the tail no segment uses), fed in one piece or in chunks."""
+    from frfid.measure.estimate import welch_accumulator
+
+    settings = SpectralSettings(nperseg=512)
+    for where in (0, 1, 2000, 4099):
+        x = np.full((1, 3, 4100), 3.7)
+        x[0, 0] = np.random.default_rng(where).standard_normal(4100)
+        x[0, 1, where] = np.nextafter(3.7, 4.0)  # one ulp off: still "varies"
+        acc = welch_accumulator(1, 3, 4100, 1000.0, settings)
+        for k in range(0, 4100, chunk):
+            acc.feed([x[:, :, k : k + chunk].transpose(0, 2, 1)])
+        varies, finite = acc.checks()
+        truth = x.max(axis=-1) > x.min(axis=-1)
+        assert np.array_equal(varies, truth) and truth[0, 1] and not truth[0, 2], where
+        assert finite.all()

@@ -498,14 +498,14 @@ def estimate_frf(
     elif method != "welch":
         raise FrfidError(f"method: expected 'welch', 'lpm' or 'lrm', got {method!r}")
     elif multisine is not None:
-        _check_values(*_numpy_ranges(d, u, y), u.shape[2], label)
+        _check_values(*_numpy_checks(d, u, y), u.shape[2], label)
         info = MultisineInfo.coerce(multisine, fs_hz)
         freq, S, PS, coh, H, var_term = _multisine_estimate(d, u, y, fs_hz, order, info, label)
     else:
         acc = welch_accumulator(d.shape[0], 1 + u.shape[2] + y.shape[2], d.shape[1], fs_hz,
                                 settings, n_in=u.shape[2])
         acc.feed([d[:, :, None], u, y])
-        _check_values(*acc.ranges(), u.shape[2], label)
+        _check_values(*acc.checks(), u.shape[2], label)
         return frf_from_accumulator(
             acc, fs_hz, u.shape[2], order, settings=settings, controller_frf=controller_frf,
             band_hz=band_hz,
@@ -625,14 +625,13 @@ def _check_inputs(
     return d, u, y, np.argsort(exc)
 
 
-def _check_values(
-    lo: np.ndarray, hi: np.ndarray, finite: np.ndarray, n_in: int, label: str
-) -> None:
-    """Refuse NaN/Inf and constant channels, from each channel's range.
+def _check_values(varies: np.ndarray, finite: np.ndarray, n_in: int, label: str) -> None:
+    """Refuse NaN/Inf and constant channels.
 
-    ``lo``, ``hi``, ``finite``: (n_exp, C) minimum, maximum and finiteness of every
-    channel (0 the excitation, then n_in inputs, then the outputs) over the whole record:
-    computed by the Welch accumulator while it reads the segments, so the checks cost no
+    ``varies``, ``finite``: (n_exp, C) bool, whether a channel (0 the excitation, then n_in
+    inputs, then the outputs) takes more than one value over the whole record and whether
+    all its samples are finite: computed by the Welch accumulator while it reads the
+    segments (:meth:`~frfid.measure.welch.WelchAccumulator.checks`), so the checks cost no
     pass of their own.
     """
     where = f"{label}: " if label else ""
@@ -641,10 +640,10 @@ def _check_values(
     for name, sel in groups:
         if not np.all(finite[:, sel]):
             raise FrfidError(f"{where}{name}: expected finite samples, found NaN or Inf")
-    if np.any(lo[:, 0] == hi[:, 0]):
+    if not np.all(varies[:, 0]):
         raise FrfidError(f"{where}excitation: zero variance (expected a varying signal)")
     for name, sel in groups[1:]:
-        flat = np.nonzero(np.all(lo[:, sel] == hi[:, sel], axis=0))[0]
+        flat = np.nonzero(np.all(~varies[:, sel], axis=0))[0]
         if flat.size:
             raise FrfidError(
                 f"{where}{name} channel {int(flat[0])}: zero variance in every experiment "
@@ -652,11 +651,11 @@ def _check_values(
             )
 
 
-def _numpy_ranges(d: np.ndarray, u: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, ...]:
-    """(lo, hi, finite) of every channel, (n_exp, C), by numpy reductions."""
+def _numpy_checks(d: np.ndarray, u: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, ...]:
+    """(varies, finite) of every channel, (n_exp, C), by numpy reductions."""
     x = _stack(d, u, y)
     lo, hi = x.min(axis=-1), x.max(axis=-1)
-    return lo, hi, np.isfinite(lo) & np.isfinite(hi)
+    return hi > lo, np.isfinite(lo) & np.isfinite(hi)
 
 
 def _stack(d: np.ndarray, u: np.ndarray, y: np.ndarray) -> np.ndarray:

@@ -144,7 +144,7 @@ def write_streamed_measurement(
             for j, (nd, dd) in zip(robot.joints, exp.controllers, strict=True)
         ])
         acc = WelchAccumulator.stacked([accs[e] for e in range(len(exp.excited))])
-        _check_values(*acc.ranges(), n, str(path))
+        _check_values(*acc.checks(), n, str(path))
         order = np.argsort(np.asarray(exp.excited))
         frf = frf_from_accumulator(
             acc, fs_hz, n, order, settings=spectral,

@@ -148,14 +148,16 @@ def _run(tasks: list[list[tuple]], threads: int) -> None:
 # --------------------------------------------------------------------------- kernels
 
 
-def _window_segments(src, starts, win, tc, detrend, out, ch0, lo, hi, bad):  # pragma: no cover
-    """Detrend and window segments of ``src`` into ``out``; track each channel's range.
+def _window_segments(src, starts, win, tc, detrend, out, ch0, ref, spread, bad):  # pragma: no cover
+    """Detrend and window segments of ``src`` into ``out``; check each channel's samples.
 
     src (L, c) float64 (samples x channels, any strides); starts (K,) int64 segment starts;
     win, tc (M,) window and centred time ``n - (M - 1) / 2``; detrend 0 none, 1 mean,
     2 least-squares line; out (C, K, M): channel ``ch0 + j`` of segment k gets the result.
-    lo, hi, bad (C,): running minimum, maximum and sum of ``v - v`` (NaN once a sample is
-    NaN or infinite) of each channel's samples, for the input checks at no extra pass.
+    ref, spread, bad (C,): each channel's reference sample (its first), the running sum of
+    ``|v - ref|`` (zero while every sample equals the first: a constant channel) and the
+    running sum of ``v - v`` (NaN once a sample is NaN or infinite), for the input checks
+    at no extra pass over the record.
     Each segment is copied in tiles of ``WINDOW_TILE`` sample rows (the one read of the
     record: a tile of a row-major record is read contiguously and stays in L1 while each
     channel's part of it is written out contiguously), then each channel's row is reduced
@@ -179,10 +181,9 @@ def _window_segments(src, starts, win, tc, detrend, out, ch0, lo, hi, bad):  # p
                         out[ch0 + j, k, n] = src[s + n, j]
         for j in range(c):
             row = out[ch0 + j, k]
-            vmin, vmax, nan, s0, s1 = _row_stats(row, tc)
-            lo[ch0 + j] = min(lo[ch0 + j], vmin)
-            hi[ch0 + j] = max(hi[ch0 + j], vmax)
+            nan, s0, s1, dev = _row_sums(row, tc, ref[ch0 + j])
             bad[ch0 + j] += nan
+            spread[ch0 + j] += dev
             mean = 0.0
             slope = 0.0
             if detrend > 0:
@@ -193,37 +194,24 @@ def _window_segments(src, starts, win, tc, detrend, out, ch0, lo, hi, bad):  # p
                 row[n] = (row[n] - mean - slope * tc[n]) * win[n]
 
 
-def _row_stats(row, tc):  # pragma: no cover - both paths
-    """``(min, max, sum(v - v), sum(v), sum(tc v))`` of ``row`` in four interleaved partial
-    reductions (independent chains, so the loop is not bound by one add's latency)."""
-    m = row.shape[0]
-    v = row[0]
-    lo0 = lo1 = lo2 = lo3 = v
-    hi0 = hi1 = hi2 = hi3 = v
-    z0 = z1 = z2 = z3 = 0.0
-    a0 = a1 = a2 = a3 = 0.0
-    b0 = b1 = b2 = b3 = 0.0
-    m4 = m - m % 4
-    for n in range(0, m4, 4):
-        v0, v1, v2, v3 = row[n], row[n + 1], row[n + 2], row[n + 3]
-        lo0, lo1, lo2, lo3 = min(lo0, v0), min(lo1, v1), min(lo2, v2), min(lo3, v3)
-        hi0, hi1, hi2, hi3 = max(hi0, v0), max(hi1, v1), max(hi2, v2), max(hi3, v3)
-        z0, z1, z2, z3 = z0 + (v0 - v0), z1 + (v1 - v1), z2 + (v2 - v2), z3 + (v3 - v3)
-        a0, a1, a2, a3 = a0 + v0, a1 + v1, a2 + v2, a3 + v3
-        b0 += tc[n] * v0
-        b1 += tc[n + 1] * v1
-        b2 += tc[n + 2] * v2
-        b3 += tc[n + 3] * v3
-    for n in range(m4, m):
-        v0 = row[n]
-        lo0, hi0, z0 = min(lo0, v0), max(hi0, v0), z0 + (v0 - v0)
-        a0 += v0
-        b0 += tc[n] * v0
-    return (min(min(lo0, lo1), min(lo2, lo3)), max(max(hi0, hi1), max(hi2, hi3)),
-            (z0 + z1) + (z2 + z3), (a0 + a1) + (a2 + a3), (b0 + b1) + (b2 + b3))
+def _row_sums(row, tc, ref):  # pragma: no cover - both paths
+    """``(sum(v - v), sum(v), sum(tc v), sum |v - ref|)`` of ``row``: compiled on its own
+    with reassociation allowed (the four sums vectorise; each is a fixed sequence of
+    operations for a row length, so the same bits on every call), inlined by LLVM."""
+    z = 0.0
+    a = 0.0
+    b = 0.0
+    dev = 0.0
+    for n in range(row.shape[0]):
+        v = row[n]
+        z += v - v
+        a += v
+        b += tc[n] * v
+        dev += abs(v - ref)
+    return z, a, b, dev
 
 
-def _add_products(Xf, acc, pa, pb, ib0, ib1):  # pragma: no cover - both paths
+def _add_products(Xf, xp, acc, pa, pb, ib0, ib1):  # pragma: no cover - both paths
     """``acc[ib, p] += sum_k X[a, k, f] conj(X[b, k, f])`` for the pairs ``p = (pa[p], pb[p])``
     and the line blocks ``ib0 <= ib < ib1`` (``f = ib * PRODUCT_LINE_BLOCK + j``).
 
@@ -232,16 +220,16 @@ def _add_products(Xf, acc, pa, pb, ib0, ib1):  # pragma: no cover - both paths
     pair's real and imaginary sums, contiguous (the block's accumulator is read and written
     once per call, as one stream, and stays in L2 while it is summed into); pa/pb (P,)
     int64. The block's spectra are first split into real and imaginary planes (which
-    vectorise). Runs of four consecutive pairs with the same channel a (the wanted pairs
-    come in row order) are summed in one loop that loads ``X_a`` once for the four
-    products; each sum is the same sequence of operations as for a single pair. Blocks are
-    independent: any split of ``[ib0, ib1)`` between calls gives the same bits.
+    vectorise) in the scratch xp (C, >= K, 2, PRODUCT_LINE_BLOCK) float64 (one per thread:
+    the kernel allocates nothing). Runs of four consecutive pairs with the same channel a
+    (the wanted pairs come in row order) are summed in one loop that loads ``X_a`` once for
+    the four products; each sum is the same sequence of operations as for a single pair.
+    Blocks are independent: any split of ``[ib0, ib1)`` between calls gives the same bits.
     """
     n_ch, n_seg, n2f = Xf.shape
     n_f = n2f // 2
     n_pair = pa.shape[0]
     block = PRODUCT_LINE_BLOCK
-    xp = np.empty((n_ch, n_seg, 2, block))  # real, imaginary planes
     for ib in range(ib0, ib1):
         f0 = ib * block
         nb = min(n_f, f0 + block) - f0
@@ -319,28 +307,28 @@ def _kernels(use_numba: bool) -> tuple[Callable, Callable, Callable]:
         import numba
 
         # Explicit signatures: one compilation each ('A' layout: the caller's record may be
-        # strided); 'contract' lets LLVM fuse multiply-adds (rounding differs by ~1e-16).
-        fast = {"fastmath": {"contract"}}
+        # strided); 'contract' lets LLVM fuse multiply-adds (rounding differs by ~1e-16);
+        # no NRT (the kernels allocate nothing: no reference counts, no NRT start-up).
+        fast = {"fastmath": {"contract"}, "_nrt": False}
         t = numba.types
         src = t.Array(t.float64, 2, "A", readonly=True)  # accepts writable arrays too
         vec = t.float64[::1]
+        arr3, arr4 = t.float64[:, :, ::1], t.float64[:, :, :, ::1]
+        idx = t.int64[::1]
+        g = globals()
+        if not hasattr(g["_row_sums"], "py_func"):  # its own flags, inlined by LLVM
+            g["_row_sums"] = numba.njit(
+                nogil=True, error_model="numpy", _nrt=False, forceinline=True,
+                fastmath={"contract", "reassoc"})(_row_sums)
         _JIT["window"] = compiled(
             _window_segments,
-            t.void(src, t.int64[::1], vec, vec, t.int64, t.float64[:, :, ::1], t.int64, vec,
-                   vec, vec),
-            helpers=("_row_stats",),
+            t.void(src, idx, vec, vec, t.int64, arr3, t.int64, vec, vec, vec),
             **fast,
         )
         _JIT["products"] = compiled(
-            _add_products,
-            "void(float64[:, :, ::1], float64[:, :, :, ::1], int64[::1], int64[::1], int64, int64)",
-            **fast,
-        )
+            _add_products, t.void(arr3, arr4, arr4, idx, idx, t.int64, t.int64), **fast)
         _JIT["flush"] = compiled(
-            _flush,
-            "void(float64[:, :, :, ::1], int64[::1], int64[::1], complex128[:, :, ::1])",
-            **fast,
-        )
+            _flush, t.void(arr4, idx, idx, t.complex128[:, :, ::1]), **fast)
     return _JIT["window"], _JIT["products"], _JIT["flush"]
 
 
@@ -403,8 +391,10 @@ class WelchAccumulator:
         self.n_samples = 0  # samples fed so far (per experiment and channel)
         self._carry = np.zeros((self.n_exp, 0, self.n_channels))  # samples not yet used
         # per experiment and channel: range of the samples seen, NaN if one was not finite
-        self.minimum = np.full((self.n_exp, self.n_channels), np.inf)
-        self.maximum = np.full((self.n_exp, self.n_channels), -np.inf)
+        # per experiment and channel: its first sample, sum |v - first| (0: constant so
+        # far) and sum (v - v) (NaN once a sample was not finite)
+        self._ref = np.zeros((self.n_exp, self.n_channels))
+        self._spread = np.zeros((self.n_exp, self.n_channels))
         self._bad = np.zeros((self.n_exp, self.n_channels))
         wanted = np.ones((n_channels, n_channels), bool) if pairs is None else np.asarray(pairs)
         wanted = np.triu(wanted | wanted.T)
@@ -417,6 +407,7 @@ class WelchAccumulator:
         self._batch = segment_batch(self.n_channels, m)
         self._workers = fft_workers()
         self._flat: np.ndarray | None = None  # the rfft input buffer (see _buffer)
+        self._xp: np.ndarray | None = None  # the products' scratch planes (see _planes)
 
     def feed(self, blocks: list[np.ndarray]) -> None:
         """Add the next chunk of samples.
@@ -431,6 +422,8 @@ class WelchAccumulator:
         length = blocks[0].shape[1]
         if length == 0:
             return
+        if self.n_samples == 0:  # each channel's first sample: the reference of checks()
+            self._ref[:] = np.concatenate([b[:, 0] for b in blocks], axis=1)
         m, step = self.nperseg, self.step
         lc = self._carry.shape[1]
         # segments starting in the carried samples: from a small joined copy
@@ -474,24 +467,23 @@ class WelchAccumulator:
         out = cls.__new__(cls)
         out.__dict__.update(first.__dict__)
         out.n_exp = sum(a.n_exp for a in accs)
-        out._flat = None  # its own buffer, not the first one's
+        out._flat = out._xp = None  # its own buffers, not the first one's
         out._acc = None
-        for name in ("sums", "minimum", "maximum", "_bad", "_carry"):
+        for name in ("sums", "_ref", "_spread", "_bad", "_carry"):
             setattr(out, name, np.concatenate([getattr(a, name) for a in accs], axis=0))
         return out
 
-    def ranges(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """``(minimum, maximum, finite)`` per experiment and channel, (n_exp, C) each, over
-        every sample fed so far (those no segment uses included)."""
-        lo, hi, bad = self.minimum.copy(), self.maximum.copy(), self._bad.copy()
+    def checks(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(varies, finite)`` per experiment and channel, (n_exp, C) bool each, over every
+        sample fed so far (those no segment uses yet included): whether some sample differs
+        from the channel's first one, and whether every sample is finite."""
+        spread, bad = self._spread.copy(), self._bad.copy()
         if self._carry.shape[1]:  # samples waiting for a segment: checked here
             tail = self._carry
-            lo = np.minimum(lo, tail.min(axis=1))
-            hi = np.maximum(hi, tail.max(axis=1))
             with np.errstate(invalid="ignore"):
+                spread = spread + np.sum(np.abs(tail - self._ref[:, None]), axis=1)
                 bad = bad + np.sum(tail - tail, axis=1)
-        finite = np.isfinite(bad) & np.isfinite(lo) & np.isfinite(hi)
-        return lo, hi, finite
+        return spread > 0, np.isfinite(bad)
 
     def _process(self, blocks: list[np.ndarray], starts: np.ndarray) -> None:
         """Window, transform and accumulate the segments at ``starts`` of ``blocks``.
@@ -525,14 +517,23 @@ class WelchAccumulator:
             src = b[e]
             tasks[min(threads - 1, ch * threads // self.n_channels)].append(
                 (self._window_kernel, src, starts, self.window, self._tc, self._detrend, buf,
-                 ch, self.minimum[e], self.maximum[e], self._bad[e]))
+                 ch, self._ref[e], self._spread[e], self._bad[e]))
             ch += src.shape[1]
         _run(tasks, threads)
         X = sp_fft.rfft(buf, axis=-1, workers=self._workers, overwrite_x=True)
         Xf = X.view(np.float64)
         edges = np.linspace(0, self._n_blocks, threads + 1).round().astype(int)
-        _run([[(self._product_kernel, Xf, self._acc, self._pa, self._pb, int(lo), int(hi))]
-              for lo, hi in zip(edges[:-1], edges[1:], strict=True) if hi > lo], threads)
+        xp = self._planes(threads)
+        _run([[(self._product_kernel, Xf, xp[t], self._acc, self._pa, self._pb, int(lo),
+                int(hi))]
+              for t, (lo, hi) in enumerate(zip(edges[:-1], edges[1:], strict=True))
+              if hi > lo], threads)
+
+    def _planes(self, threads: int) -> np.ndarray:
+        """The products kernel's scratch, one (C, batch, 2, PRODUCT_LINE_BLOCK) per thread."""
+        if self._xp is None or self._xp.shape[0] < threads:
+            self._xp = np.empty((threads, self.n_channels, self._batch, 2, PRODUCT_LINE_BLOCK))
+        return self._xp
 
     def upper_sums(self) -> np.ndarray:
         """The unscaled sums ``sum_k X_a X_b^*``, (n_exp, C, C, F) complex (the array
