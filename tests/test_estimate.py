@@ -414,3 +414,38 @@ def test_checks_see_one_differing_sample_anywhere(chunk):
         truth = x.max(axis=-1) > x.min(axis=-1)
         assert np.array_equal(varies, truth) and truth[0, 1] and not truth[0, 2], where
         assert finite.all()
+
+
+def test_line_estimates_equal_the_numpy_formulas():
+    """The compiled per-line assembly (WelchAccumulator.estimate_lines, read straight from
+    the block-laid sums) gives welch_from_spectra's outputs (numpy on the (C, C, F) sums) to
+    rounding: experiments in a permuted order, lines without excitation power in one
+    experiment left out, and a singular S refused with the same error."""
+    from frfid.measure.estimate import frf_from_accumulator, welch_accumulator
+
+    d, u, y = _estimator_record(3)
+    settings = SpectralSettings(nperseg=512)
+    acc = welch_accumulator(3, 7, d.shape[1], 100.0, settings, n_in=3)
+    acc.feed([d[:, :, None], u, y])
+    acc._acc[1, 0, 0, :, 40:45] = 0.0  # G_dd of experiment 1 = 0 on lines 40-44
+    order = np.array([2, 0, 1])
+    ctrl = lambda f: np.full((3, f.size), 2.0 + 1j)  # noqa: E731
+    assert acc.compiled
+    fast = frf_from_accumulator(acc, 100.0, 3, order, settings=settings, controller_frf=ctrl)
+    acc.compiled = False
+    ref = frf_from_accumulator(acc, 100.0, 3, order, settings=settings, controller_frf=ctrl)
+    assert np.array_equal(fast.freq_hz, ref.freq_hz) and fast.freq_hz.size == 257 - 2 - 5
+    # two LU inverses of S agree to ~eps cond(S) (cond up to 4e3 on this short record):
+    # per line, 10 eps cond(S) of each array's peak
+    tol = 10 * np.finfo(float).eps * np.linalg.cond(ref.S.transpose(2, 0, 1))
+    for name in ("H", "H_sens", "S", "PS", "coherence", "H_std"):
+        a, b = getattr(fast, name), getattr(ref, name)
+        assert np.all(np.abs(a - b).max(axis=(0, 1)) <= tol * np.abs(b).max()), name
+    acc.compiled = True
+    pidx = {(a, b): p for p, (a, b) in enumerate(zip(acc._pa, acc._pb, strict=True))}
+    for a in (1, 2, 3):  # G_ud of experiment 0 (input 1's) = 0 on line 60: S singular
+        acc._acc[0, 0, pidx[0, a], :, 60] = 0.0
+    for compiled in (True, False):
+        acc.compiled = compiled
+        with pytest.raises(FrfidError, match="singular"):
+            frf_from_accumulator(acc, 100.0, 3, order, settings=settings)

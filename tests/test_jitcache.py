@@ -146,7 +146,8 @@ def _group_kernels() -> dict[str, list]:
     return {
         "simulate": [engine._kernel],
         "rig": [rig._closed_loop],
-        "welch": [welch._window_segments, welch._add_products, welch._flush],
+        "welch": [welch._window_segments, welch._add_products, welch._flush,
+                  welch._line_estimates],
         "lti": [lti._sosfilt],
         "local": local,
         "zwidth": [zwidth._wall_kernel],

@@ -532,13 +532,19 @@ def frf_from_accumulator(
     """
     order = np.arange(acc.n_exp) if order is None else np.asarray(order)
     n_out = acc.n_channels - 1 - n_in
-    # the unscaled sums: every output is a ratio of spectra of one line, so the density
-    # scale cancels, and welch_from_spectra reads only their upper triangle (no full copy)
     freq = np.fft.rfftfreq(acc.nperseg, 1.0 / fs_hz)
     n_eff = effective_averages(acc.window, acc.step, acc.n_segments)
-    freq, S, PS, coh, H, var_term, S_inv = welch_from_spectra(
-        freq, acc.upper_sums(), n_eff, n_in, n_out, order, settings
-    )
+    if acc.compiled:  # one compiled pass over the accumulated sums, line by line
+        try:
+            lines, S, PS, coh, H, var_term, S_inv = acc.estimate_lines(
+                n_in, order, settings.first_line, n_eff)
+        except np.linalg.LinAlgError:
+            raise FrfidError(_SINGULAR) from None
+        freq = freq[lines]
+    else:  # the same formulas in numpy, on the unscaled sums (the density scale cancels)
+        freq, S, PS, coh, H, var_term, S_inv = welch_from_spectra(
+            freq, acc.upper_sums(), n_eff, n_in, n_out, order, settings
+        )
     return _assemble(freq, S, PS, coh, H, var_term, controller_frf, band_hz, S_inv)
 
 
@@ -733,10 +739,13 @@ def _inverse(S: np.ndarray) -> np.ndarray:
     try:
         return np.linalg.inv(S.transpose(2, 0, 1)).transpose(1, 2, 0)
     except np.linalg.LinAlgError:
-        raise FrfidError(
-            "input sensitivity S = u/d is singular on some line: the inputs do not respond "
-            "independently to the excitations (one experiment per input is needed)"
-        ) from None
+        raise FrfidError(_SINGULAR) from None
+
+
+_SINGULAR = (
+    "input sensitivity S = u/d is singular on some line: the inputs do not respond "
+    "independently to the excitations (one experiment per input is needed)"
+)
 
 
 def _multisine_estimate(d, u, y, fs_hz, order, info: MultisineInfo, label: str):

@@ -10,22 +10,27 @@ density scaling.
 Per chunk the work is the physical minimum plus a small constant: each segment is read
 once by a compiled kernel that removes its mean or least-squares line and windows it into
 a buffer (one pass over the segment; the detrend needs a second pass over the same
-segment, which is in the L2 cache), one batched ``scipy.fft.rfft`` of the buffer, and a
-compiled kernel that adds ``X_a X_b^*`` for every channel pair ``a <= b`` into the
-accumulator, blocked over lines (each block's spectra split into real and imaginary
-planes, which vectorise, and summed over the segments straight into that block's part of
-a scratch accumulator laid out block by block: one contiguous stream per block, in L2 while
-it is summed into; the scratch is added into the (C, C, F) sums once per chunk fed, so the
-sums are read and written once per chunk, not once per ``rfft`` batch). How many
-segments go into one ``rfft`` call is chosen from the size of the L2 cache (read from
-``/sys``), so it does not collapse when there are more channels or experiments; memory is
-bounded by that buffer and the accumulator, whatever the record length.
+segment, which is in the L2 cache, and the input checks are sums in that pass), one
+batched ``scipy.fft.rfft`` of the buffer, and a compiled kernel that adds ``X_a X_b^*``
+for every channel pair ``a <= b`` into the accumulator, blocked over lines (each block's
+spectra split into real and imaginary planes, which vectorise, and summed over the
+segments straight into that block's part of the sums, which are laid out block by block:
+one contiguous stream per block, in L2 while a batch is summed into it). Nothing is
+rearranged afterwards: the estimate (:meth:`WelchAccumulator.estimate_lines`) is one
+compiled pass over that layout, line by line (S, its inverse, H, coherence and the
+H_std quadratic forms of a line from that line's sums). How many segments go into one
+``rfft`` call is chosen from the size of the L2 cache (read from ``/sys``), so it does not
+collapse when there are more channels or experiments; memory is bounded by that buffer
+and the accumulator, whatever the record length.
 
-The two kernels are hand-written with numba because neither numpy nor scipy has a fused
-"segment, detrend, window" step or a batched Hermitian outer-product sum over a stack of
+The kernels are hand-written with numba because neither numpy nor scipy has a fused
+"segment, detrend, window" step, a batched Hermitian outer-product sum over a stack of
 spectra (``numpy.matmul`` on (F, C, K) stacks spends most of its time in per-matrix
-overhead for C of a few channels). ``FRFID_NO_NUMBA=1`` runs the same functions in the
-interpreter (same numbers, much slower).
+overhead for C of a few channels) or a per-line small-matrix estimate that reads such a
+layout (numpy's batched ``inv`` and ``einsum`` need (C, C, F) copies and intermediates).
+They allocate nothing and run without numba's runtime (NRT). ``FRFID_NO_NUMBA=1`` runs
+the same kernels in the interpreter (same spectra, much slower) and forms the estimate
+with :func:`frfid.measure.estimate.welch_from_spectra` (the same formulas in numpy).
 """
 
 from __future__ import annotations
@@ -281,9 +286,9 @@ def _add_products(Xf, xp, acc, pa, pb, ib0, ib1):  # pragma: no cover - both pat
 
 def _flush(acc, pa, pb, sums):  # pragma: no cover - both paths
     """``sums[pa[p], pb[p], f] += acc[ib, p, 0, j] + 1j acc[ib, p, 1, j]`` (``f = ib *
-    PRODUCT_LINE_BLOCK + j < F``), then ``acc = 0``: one experiment's block accumulator
-    (n_blocks, P, 2, PRODUCT_LINE_BLOCK) added into the pairs of its (C, C, F) complex sums,
-    pair by pair (each pair's row in order), in one pass over both."""
+    PRODUCT_LINE_BLOCK + j < F``): one experiment's block-laid sums (n_blocks, P, 2,
+    PRODUCT_LINE_BLOCK) added into the pairs of its (C, C, F) complex sums, pair by pair
+    (each pair's row in order), in one pass over both."""
     n_f = sums.shape[2]
     block = PRODUCT_LINE_BLOCK
     for p in range(pa.shape[0]):
@@ -292,17 +297,122 @@ def _flush(acc, pa, pb, sums):  # pragma: no cover - both paths
             f0 = ib * block
             for j in range(min(n_f, f0 + block) - f0):
                 row[f0 + j] += complex(acc[ib, p, 0, j], acc[ib, p, 1, j])
-                acc[ib, p, 0, j] = 0.0
-                acc[ib, p, 1, j] = 0.0
+
+
+def _line_estimates(acc, pidx, order, lines, n_eff, S, PS, coh, H, var, Sinv, lu, l0,
+                    l1):  # pragma: no cover - both paths
+    """Every Welch output on the lines ``lines[l0:l1]`` straight from the block-laid sums.
+
+    acc (n_exp, n_blocks, P, 2, PRODUCT_LINE_BLOCK) float64: the accumulator's sums;
+    pidx (C, C) int64: the pair index of channels ``a <= b`` in acc (channel 0 d, then
+    n_in inputs u, then n_out outputs y); order (n_in,) int64: the experiment exciting
+    input j; lines (L,) int64: the line of each output column; n_eff: effective averages.
+    Writes, at column l: S (n_in, n_in, L) = G_ud / G_dd, PS (n_out, n_in, L) =
+    G_yd / G_dd, Sinv (S^-1), H = PS S^-1, coh (n_out, n_in, L) = |G_yd|^2 / (G_dd G_yy)
+    (clipped to [0, 1], NaN as 0) and var (n_out, n_in, L) = sum_k G_vv[k, i]
+    |S^-1[k, j]|^2 / (G_dd[k] n_eff), with the residual spectrum ``G_vv = G_yy - 2 Re(H
+    G_uy) + H G_uu H^*`` (at least 0): the formulas of
+    :func:`frfid.measure.estimate.welch_from_spectra`, per line. lu (n_in, n_in) complex128
+    is scratch (S's LU factors with partial pivoting; one per thread: nothing allocated).
+    Returns 0, or 1 if S is singular on a line (an exact zero pivot, as LAPACK's).
+    """
+    n_in = S.shape[0]
+    n_out = PS.shape[0]
+    block = PRODUCT_LINE_BLOCK
+    pdd = pidx[0, 0]
+    for l in range(l0, l1):
+        f = lines[l]
+        ib = f // block
+        j = f - ib * block
+        for c in range(n_in):  # column c: experiment order[c]
+            g = acc[order[c], ib]
+            gdd = g[pdd, 0, j]
+            for a in range(n_in):
+                p = pidx[0, 1 + a]
+                S[a, c, l] = complex(g[p, 0, j], -g[p, 1, j]) / gdd
+                lu[a, c] = S[a, c, l]
+            for i in range(n_out):
+                p = pidx[0, 1 + n_in + i]
+                gyd = complex(g[p, 0, j], -g[p, 1, j])
+                PS[i, c, l] = gyd / gdd
+                gyy = g[pidx[1 + n_in + i, 1 + n_in + i], 0, j]
+                r = abs(gyd) ** 2 / (gdd * gyy)
+                coh[i, c, l] = 0.0 if r != r else min(max(r, 0.0), 1.0)
+        # S^-1: LU with partial pivoting (largest |re| + |im|, as LAPACK), column by column
+        for k in range(n_in):
+            piv = k
+            best = abs(lu[k, k].real) + abs(lu[k, k].imag)
+            for a in range(k + 1, n_in):
+                v = abs(lu[a, k].real) + abs(lu[a, k].imag)
+                if v > best:
+                    piv, best = a, v
+            if best == 0.0:
+                return 1
+            if piv != k:
+                for b in range(n_in):
+                    lu[k, b], lu[piv, b] = lu[piv, b], lu[k, b]
+                for b in range(n_in):  # the same swap on the identity's rows (Sinv below)
+                    Sinv[k, b, l], Sinv[piv, b, l] = Sinv[piv, b, l], Sinv[k, b, l]
+            for a in range(k + 1, n_in):
+                lu[a, k] = lu[a, k] / lu[k, k]
+                for b in range(k + 1, n_in):
+                    lu[a, b] -= lu[a, k] * lu[k, b]
+        # Sinv holds the row-permuted identity (set by the caller, permuted above): solve
+        for b in range(n_in):
+            for a in range(n_in):  # forward, unit lower
+                x = Sinv[a, b, l]
+                for q in range(a):
+                    x -= lu[a, q] * Sinv[q, b, l]
+                Sinv[a, b, l] = x
+            for a in range(n_in - 1, -1, -1):  # back, upper
+                x = Sinv[a, b, l]
+                for q in range(a + 1, n_in):
+                    x -= lu[a, q] * Sinv[q, b, l]
+                Sinv[a, b, l] = x / lu[a, a]
+        for i in range(n_out):
+            for c in range(n_in):
+                h = 0j
+                for a in range(n_in):
+                    h += PS[i, a, l] * Sinv[a, c, l]
+                H[i, c, l] = h
+            for c in range(n_in):
+                var[i, c, l] = 0.0
+        for k in range(n_in):  # experiment exciting input k: its residual spectra
+            g = acc[order[k], ib]
+            gdd = g[pdd, 0, j]
+            for i in range(n_out):
+                yi = 1 + n_in + i
+                gyy = g[pidx[yi, yi], 0, j]
+                cross = 0.0
+                quad = 0.0
+                for a in range(n_in):
+                    p = pidx[1 + a, yi]
+                    h = H[i, a, l]
+                    cross += h.real * g[p, 0, j] - h.imag * g[p, 1, j]
+                    p = pidx[1 + a, 1 + a]
+                    quad += (h.real * h.real + h.imag * h.imag) * g[p, 0, j]
+                    for b in range(a + 1, n_in):
+                        hb = H[i, b, l]
+                        pr = h.real * hb.real + h.imag * hb.imag  # H_ia conj(H_ib)
+                        pi = h.imag * hb.real - h.real * hb.imag
+                        p = pidx[1 + a, 1 + b]
+                        quad += 2.0 * (pr * g[p, 0, j] - pi * g[p, 1, j])
+                gvv = gyy - 2.0 * cross + quad
+                gvv = 0.0 if gvv < 0.0 else gvv
+                w = gvv / (gdd * n_eff)
+                for c in range(n_in):
+                    var[i, c, l] += w * abs(Sinv[k, c, l]) ** 2
+    return 0
 
 
 _JIT: dict[str, Callable] = {}
 
 
-def _kernels(use_numba: bool) -> tuple[Callable, Callable, Callable]:
-    """The three kernels, compiled (cached on disk by numba) or interpreted."""
+def _kernels(use_numba: bool) -> tuple[Callable, Callable, Callable, Callable]:
+    """The four kernels (window, products, flush, line estimates), compiled (cached on disk
+    by numba) or interpreted."""
     if not use_numba:
-        return _window_segments, _add_products, _flush
+        return _window_segments, _add_products, _flush, _line_estimates
     if not _JIT:
         import numba
 
@@ -329,7 +439,14 @@ def _kernels(use_numba: bool) -> tuple[Callable, Callable, Callable]:
             _add_products, t.void(arr3, arr4, arr4, idx, idx, t.int64, t.int64), **fast)
         _JIT["flush"] = compiled(
             _flush, t.void(arr4, idx, idx, t.complex128[:, :, ::1]), **fast)
-    return _JIT["window"], _JIT["products"], _JIT["flush"]
+        cplx3 = t.complex128[:, :, ::1]
+        _JIT["lines"] = compiled(
+            _line_estimates,
+            t.int64(t.float64[:, :, :, :, ::1], t.int64[:, ::1], idx, idx, t.float64, cplx3,
+                    cplx3, arr3, cplx3, arr3, cplx3, t.complex128[:, ::1], t.int64, t.int64),
+            **fast,
+        )
+    return _JIT["window"], _JIT["products"], _JIT["flush"], _JIT["lines"]
 
 
 class WelchAccumulator:
@@ -383,14 +500,13 @@ class WelchAccumulator:
         self.n_exp, self.n_channels = int(n_exp), int(n_channels)
         self._detrend = {"none": 0, "constant": 1, "linear": 2}[detrend]
         self._tc = np.arange(m) - (m - 1) / 2.0
-        self._window_kernel, self._product_kernel, self._flush_kernel = _kernels(
-            numba_enabled(use_numba))
+        self.compiled = numba_enabled(use_numba)  # the kernels are numba's (else Python)
+        (self._window_kernel, self._product_kernel, self._flush_kernel,
+         self._line_kernel) = _kernels(self.compiled)
         self.n_f = m // 2 + 1
-        self.sums = np.zeros((self.n_exp, self.n_channels, self.n_channels, self.n_f), complex)
         self.n_segments = 0
         self.n_samples = 0  # samples fed so far (per experiment and channel)
         self._carry = np.zeros((self.n_exp, 0, self.n_channels))  # samples not yet used
-        # per experiment and channel: range of the samples seen, NaN if one was not finite
         # per experiment and channel: its first sample, sum |v - first| (0: constant so
         # far) and sum (v - v) (NaN once a sample was not finite)
         self._ref = np.zeros((self.n_exp, self.n_channels))
@@ -403,7 +519,8 @@ class WelchAccumulator:
         self._pa = np.ascontiguousarray(pa, dtype=np.int64)
         self._pb = np.ascontiguousarray(pb, dtype=np.int64)
         self._n_blocks = -(-self.n_f // PRODUCT_LINE_BLOCK)
-        self._acc: np.ndarray | None = None  # the block accumulator (see _process)
+        # the sums, per experiment in blocks of lines: (n_exp, n_blocks, P, 2, block)
+        self._acc = np.zeros((self.n_exp, self._n_blocks, pa.size, 2, PRODUCT_LINE_BLOCK))
         self._batch = segment_batch(self.n_channels, m)
         self._workers = fft_workers()
         self._flat: np.ndarray | None = None  # the rfft input buffer (see _buffer)
@@ -468,8 +585,7 @@ class WelchAccumulator:
         out.__dict__.update(first.__dict__)
         out.n_exp = sum(a.n_exp for a in accs)
         out._flat = out._xp = None  # its own buffers, not the first one's
-        out._acc = None
-        for name in ("sums", "_ref", "_spread", "_bad", "_carry"):
+        for name in ("_acc", "_ref", "_spread", "_bad", "_carry"):
             setattr(out, name, np.concatenate([getattr(a, name) for a in accs], axis=0))
         return out
 
@@ -488,19 +604,16 @@ class WelchAccumulator:
     def _process(self, blocks: list[np.ndarray], starts: np.ndarray) -> None:
         """Window, transform and accumulate the segments at ``starts`` of ``blocks``.
 
-        Per experiment the products of every batch are summed into one block accumulator
-        (one contiguous stream per block of lines, reused), which is added into the
-        experiment's sums once at the end: the (P, F) sums are read and written once per
-        call, not once per ``rfft`` batch of a few segments."""
-        if self._acc is None:
-            self._acc = np.zeros((self._n_blocks, self._pa.size, 2, PRODUCT_LINE_BLOCK))
+        The products of every batch are summed straight into the experiment's sums, which
+        are laid out block by block of lines (one contiguous stream per block, in L2 while
+        a batch is summed into it): nothing is rearranged per chunk; the estimate reads
+        that layout directly (:meth:`estimate_lines`)."""
         with _FEEDS:
             for e in range(self.n_exp):
                 for k0 in range(0, starts.size, self._batch):
                     st = np.ascontiguousarray(starts[k0 : k0 + self._batch], dtype=np.int64)
                     self._batch_products(blocks, e, st)
                     self.n_segments += st.size if e == 0 else 0
-                self._flush_kernel(self._acc, self._pa, self._pb, self.sums[e])  # acc = 0
 
     def _batch_products(self, blocks: list[np.ndarray], e: int, starts: np.ndarray) -> None:
         """Window, transform and accumulate one batch of experiment ``e``'s segments. With
@@ -524,7 +637,7 @@ class WelchAccumulator:
         Xf = X.view(np.float64)
         edges = np.linspace(0, self._n_blocks, threads + 1).round().astype(int)
         xp = self._planes(threads)
-        _run([[(self._product_kernel, Xf, xp[t], self._acc, self._pa, self._pb, int(lo),
+        _run([[(self._product_kernel, Xf, xp[t], self._acc[e], self._pa, self._pb, int(lo),
                 int(hi))]
               for t, (lo, hi) in enumerate(zip(edges[:-1], edges[1:], strict=True))
               if hi > lo], threads)
@@ -536,11 +649,15 @@ class WelchAccumulator:
         return self._xp
 
     def upper_sums(self) -> np.ndarray:
-        """The unscaled sums ``sum_k X_a X_b^*``, (n_exp, C, C, F) complex (the array
-        itself, not a copy): only the wanted pairs' upper triangle ``a <= b`` is filled."""
+        """The unscaled sums ``sum_k X_a X_b^*``, (n_exp, C, C, F) complex (a new array,
+        gathered from the block layout): only the wanted pairs' upper triangle ``a <= b`` is
+        filled, the rest is zero."""
         if self.n_segments == 0:
             raise ValueError("no complete segment fed")
-        return self.sums
+        sums = np.zeros((self.n_exp, self.n_channels, self.n_channels, self.n_f), complex)
+        for e in range(self.n_exp):
+            self._flush_kernel(self._acc[e], self._pa, self._pb, sums[e])
+        return sums
 
     def _buffer(self, n_seg: int) -> np.ndarray:
         """The (C, n_seg, M) rfft input buffer, contiguous: one block reused for every
@@ -551,6 +668,59 @@ class WelchAccumulator:
             self._flat = np.empty(size)
         return self._flat[: self.n_channels * n_seg * self.nperseg].reshape(
             self.n_channels, n_seg, self.nperseg)
+
+    def estimate_lines(
+        self, n_in: int, order: np.ndarray, first_line: int, n_eff: float
+    ) -> tuple[np.ndarray, ...]:
+        """Every Welch output per line, straight from the accumulated sums (one compiled
+        pass over them, the lines shared among the :func:`fft_workers` threads).
+
+        The channels are (d, n_in inputs, outputs); ``order[j]`` is the experiment exciting
+        input j; the lines are those from ``first_line`` with excitation power in every
+        experiment. Returns ``(lines, S, PS, coh, H, var, S_inv)`` as
+        :func:`frfid.measure.estimate.welch_from_spectra` (same formulas, to rounding) with
+        the line indices (L,) instead of the frequencies. Raises
+        ``numpy.linalg.LinAlgError`` when S is singular on a line.
+        """
+        if self.n_segments == 0:
+            raise ValueError("no complete segment fed")
+        c, n_out = self.n_channels, self.n_channels - 1 - n_in
+        pidx = np.full((c, c), -1, dtype=np.int64)
+        pidx[self._pa, self._pb] = np.arange(self._pa.size)
+        iu, iy = np.arange(1, 1 + n_in), np.arange(1 + n_in, c)
+        need = np.concatenate([pidx[0], pidx[np.ix_(iu, iu)][np.triu_indices(n_in)],
+                               pidx[np.ix_(iu, iy)].ravel(), pidx[iy, iy]])
+        if np.any(need < 0):
+            raise ValueError("estimate_lines: the estimator's pairs were not accumulated")
+        gdd = self._acc[:, :, pidx[0, 0], 0, :].reshape(self.n_exp, -1)[:, first_line:self.n_f]
+        powered = np.all(gdd > 0, axis=0)  # lines with excitation power at all
+        lines = first_line + (np.arange(powered.size) if np.all(powered)
+                              else np.nonzero(powered)[0])
+        n_l = lines.size
+        S = np.zeros((n_in, n_in, n_l), complex)
+        PS = np.empty((n_out, n_in, n_l), complex)
+        H = np.empty((n_out, n_in, n_l), complex)
+        Sinv = np.zeros((n_in, n_in, n_l), complex)
+        Sinv[np.arange(n_in), np.arange(n_in)] = 1.0  # the identity, solved in place
+        coh = np.empty((n_out, n_in, n_l))
+        var = np.empty((n_out, n_in, n_l))
+        order = np.ascontiguousarray(order, dtype=np.int64)
+        lines = np.ascontiguousarray(lines, dtype=np.int64)
+        threads = self._workers if _KERNEL_THREADS is None else _KERNEL_THREADS
+        threads = max(1, min(threads if _FEEDS.active == 0 else 1, n_l))
+        edges = np.linspace(0, n_l, threads + 1).round().astype(int)
+        status = np.zeros(threads, dtype=np.int64)
+
+        def part(t: int, lo: int, hi: int) -> None:
+            lu = np.empty((n_in, n_in), complex)
+            status[t] = self._line_kernel(self._acc, pidx, order, lines, float(n_eff), S, PS,
+                                          coh, H, var, Sinv, lu, lo, hi)
+
+        _run([[(part, t, int(lo), int(hi))]
+              for t, (lo, hi) in enumerate(zip(edges[:-1], edges[1:], strict=True))], threads)
+        if np.any(status):
+            raise np.linalg.LinAlgError("singular input sensitivity S")
+        return lines, S, PS, coh, H, var, Sinv
 
     def density(self, fs_hz: float) -> np.ndarray:
         """One-sided cross-spectral densities ``G[e, a, b, f]`` (scipy's csd of b, a).
@@ -566,7 +736,7 @@ class WelchAccumulator:
         scale[0] /= 2
         if self.nperseg % 2 == 0:
             scale[-1] /= 2
-        G = self.sums * scale  # the one full-size pass; the fills below touch only entries
+        G = self.upper_sums() * scale  # the fills below touch only entries
         G[:, ~(self.pairs | self.pairs.T)] = np.nan
         iu = np.tril_indices(self.n_channels, -1)
         G[:, iu[0], iu[1]] = np.conj(G[:, iu[1], iu[0]])
