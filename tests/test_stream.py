@@ -107,15 +107,18 @@ def test_a_failing_experiment_stops_the_run(monkeypatch, threads):
 
 @pytest.mark.parametrize("threads", ["1", "2"])
 def test_the_pipelined_stream_delivers_the_sequential_chunks(monkeypatch, threads):
-    """With one rig thread the streamed run is pipelined (the rig a chunk ahead in a worker
-    thread, the sink in the caller's): the same chunks, bit for bit and in the same order
-    per experiment, as the plain sequential loop (FRFID_RIG_PIPELINE=0); an error in the
-    rig's worker reaches the caller."""
+    """The streamed run is pipelined (the rig a chunk ahead in one or more worker threads,
+    the sink in the caller's): the same chunks, bit for bit and in the same order per
+    experiment, as the plain sequential loop (FRFID_RIG_PIPELINE=0); an error in a rig
+    worker reaches the caller."""
+    import threading
+
     def run(pipeline: str) -> dict:
         monkeypatch.setenv("FRFID_RIG_PIPELINE", pipeline)
         got: dict = {}
 
         def sink(k, start, d, u, y):
+            assert threading.current_thread() is threading.main_thread()
             got.setdefault(k, []).append((start, d.copy(), u.copy(), y.copy()))
 
         simulate_rig_streamed(load_robot("slave"), ExcitationSpec(), FS, 3.0, seed=7,
@@ -139,6 +142,49 @@ def test_the_pipelined_stream_delivers_the_sequential_chunks(monkeypatch, thread
         raise ValueError("kernel broke")
 
     monkeypatch.setattr(rig, "_kernel", lambda use_numba: broken)
-    monkeypatch.setenv("FRFID_RIG_THREADS", "1")
     with pytest.raises(ValueError, match="kernel broke"):
         run("1")
+
+
+@pytest.mark.parametrize(("threads", "pipeline"), [("1", "1"), ("2", "1"), ("1", "0")])
+def test_prepare_runs_once_in_the_calling_thread_before_the_first_chunk(
+        monkeypatch, threads, pipeline):
+    """simulate_rig_streamed's ``prepare`` (what the sink needs loaded, issue 15 item 4)
+    runs once, in the calling thread, before any chunk reaches the sink; an error in it,
+    or in the rig's model (built by the calling thread while the workers draw the
+    excitations), reaches the caller."""
+    import threading
+
+    from frfid.errors import FrfidError
+    from frfid.measure import rig
+
+    monkeypatch.setenv("FRFID_RIG_THREADS", threads)
+    monkeypatch.setenv("FRFID_RIG_PIPELINE", pipeline)
+    events: list = []
+
+    def prep():
+        events.append(("prepare", threading.current_thread() is threading.main_thread()))
+
+    def sink(k, start, d, u, y):
+        events.append(("chunk", k))
+
+    simulate_rig_streamed(load_robot("slave"), ExcitationSpec(), FS, 2.0, seed=3, sink=sink,
+                          chunk_samples=500, prepare=(prep,))
+    assert events[0] == ("prepare", True)
+    assert [e[0] for e in events].count("prepare") == 1
+    assert sorted({e[1] for e in events[1:]}) == [0, 1, 2]
+
+    def broken():
+        raise RuntimeError("prepare broke")
+
+    with pytest.raises(RuntimeError, match="prepare broke"):
+        simulate_rig_streamed(load_robot("slave"), ExcitationSpec(), FS, 2.0, seed=3,
+                              sink=sink, chunk_samples=500, prepare=(broken,))
+
+    def no_model(*args):
+        raise FrfidError("slave.toml: joint 1: expected relative degree >= 2")
+
+    monkeypatch.setattr(rig, "_build_model", no_model)
+    with pytest.raises(FrfidError, match="relative degree"):
+        simulate_rig_streamed(load_robot("slave"), ExcitationSpec(), FS, 2.0, seed=3,
+                              sink=sink, chunk_samples=500)

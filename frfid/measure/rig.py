@@ -309,6 +309,7 @@ def simulate_rig_streamed(
     use_numba: bool = True,
     excited: Sequence[int] | None = None,
     imperfections: bool = True,
+    prepare: Sequence[Callable[[], Any]] = (),
 ) -> Experiments:
     """:func:`simulate_rig`, delivering the record chunk by chunk instead of keeping it.
 
@@ -316,11 +317,15 @@ def simulate_rig_streamed(
     (``d`` (L,), ``u`` and ``y`` (L, n); the buffers are reused after the call returns);
     the rig's state (plant, controllers, random streams) carries over from chunk to chunk,
     so the samples equal :func:`simulate_rig`'s. The experiments run in
-    :func:`rig_threads` threads: ``sink`` is called from them, concurrently for different
-    experiments, in order of ``start`` for each; with one (the default on 2 cores) the rig
-    runs in a worker thread a chunk ahead and ``sink`` is called from the calling thread
-    (:func:`_pipelined`), experiment after experiment. Memory: per running experiment its
+    :func:`rig_threads` worker threads, a chunk ahead, and ``sink`` is called from the
+    calling thread (:func:`_pipelined`), in order of ``start`` for each experiment (chunks
+    of different experiments in the order they are ready); ``FRFID_RIG_PIPELINE=0`` calls
+    it from the experiment threads instead (concurrently for different experiments, one
+    after the other with one thread). Memory: per running experiment its
     excitation (8 bytes a sample) and a few chunk buffers, whatever the duration.
+    ``prepare``: functions of no arguments the sink needs to have run (imports, kernel
+    loads), called in the calling thread before the first chunk: pipelined, while the rig
+    computes it (so is the rig's own model: the plant discretisation), else before the run.
 
     Returns
     -------
@@ -332,7 +337,7 @@ def simulate_rig_streamed(
     n = robot.n_joints
     exc, n_samples, per = _check_run(robot, spec, fs_hz, duration_s, excited)
     exp = _run(robot, spec, fs_hz, n_samples, per, seed, exc, imperfections, sink,
-               max(1, int(chunk_samples)), progress, use_numba)
+               max(1, int(chunk_samples)), progress, use_numba, prepare=tuple(prepare))
     exp.d, exp.u, exp.y = np.empty((len(exc), 0)), np.empty((len(exc), 0, n)), np.empty(
         (len(exc), 0, n))
     exp.t = np.empty(0)
@@ -373,15 +378,19 @@ def _run(
     sink: Callable[[int, int, np.ndarray, np.ndarray, np.ndarray], None],
     chunk: int, progress: Callable[[float], None] | None, use_numba: bool,
     out: tuple[np.ndarray, np.ndarray] | None = None,
+    prepare: tuple[Callable[[], Any], ...] = (),
 ) -> Experiments:
     """Run the experiments, ``chunk`` samples at a time, handing each chunk to ``sink``
-    (``out``: (u, y) arrays of the whole record that the kernel fills in place)."""
+    (``out``: (u, y) arrays of the whole record that the kernel fills in place;
+    ``prepare``: see :func:`simulate_rig_streamed`)."""
     n = robot.n_joints
-    model = _build_model(robot, fs_hz, imperfections)
+    # built once, by the first who needs it: in a pipelined run the calling thread builds
+    # it (scipy.linalg's import and the matrix exponentials) while the workers draw the
+    # first excitations, which do not need it
+    model = _Once(lambda: _build_model(robot, fs_hz, imperfections))
     kernel = _kernel(numba_enabled(use_numba))
     children = np.random.SeedSequence(seed).spawn(len(exc))
     noise_std = np.array([j.noise_std_rad for j in robot.joints]) if imperfections else None
-    m, r = model[0].shape[1], model[6].shape[1]
     chunk = min(chunk, n_samples)
     n_chunks = -(-n_samples // chunk)
     ticks = _Ticks(progress, len(exc) * n_chunks)
@@ -402,6 +411,8 @@ def _run(
         dk = ex.signal
         if out is None and hand is None:  # reused: deliver returns before the next chunk
             u_buf, y_buf = np.empty((chunk, n)), np.empty((chunk, n))
+        arrays = model.get()
+        m, r = arrays[0].shape[1], arrays[6].shape[1]
         x, z = np.zeros((n, m)), np.zeros((n, r))
         work = np.zeros((5, max(n, m, r)))  # the kernel's scratch (it allocates nothing)
         for c in range(n_chunks):
@@ -422,11 +433,14 @@ def _run(
                 uk, yk = u_buf[:length], y_buf[:length]
             else:
                 uk, yk = out[0][k, start:end], out[1][k, start:end]
-            kernel(*model, dk[start:end], joint, noise, uk, yk, x, z, work)
+            kernel(*arrays, dk[start:end], joint, noise, uk, yk, x, z, work)
             (deliver if hand is None else hand)(k, start, dk[start:end], uk, yk)
         return float(rms), ex.lines_hz, ex.bins
 
-    done = _each_experiment(experiment, len(exc), deliver if out is None else None)
+    if out is not None or not _pipelining():
+        model.get()  # before any experiment starts (an unusable robot fails first)
+    done = _each_experiment(experiment, len(exc), deliver if out is None else None,
+                            prepare=(model.get, *prepare))
     rms_used = [d[0] for d in done]
     lines, bins = done[-1][1], done[-1][2]
     return Experiments(
@@ -478,7 +492,8 @@ class _CancelledError(Exception):
 
 
 def _each_experiment(run: Callable[..., Any], n_experiments: int,
-                     deliver: Callable[..., None] | None = None) -> list[Any]:
+                     deliver: Callable[..., None] | None = None,
+                     prepare: tuple[Callable[[], Any], ...] = ()) -> list[Any]:
     """``[run(k) for k in range(n_experiments)]``, on :func:`rig_threads` threads (the
     kernel, the FFTs and the filter release the GIL, so experiments overlap on cores).
 
@@ -486,14 +501,20 @@ def _each_experiment(run: Callable[..., Any], n_experiments: int,
     or the waiting thread is interrupted (SIGINT/SIGTERM raise in the main thread), the
     others stop after their current chunk, the queued ones never start, and the first
     error propagates once every thread has returned (so the caller's file is no longer
-    written to when its ``finally`` removes it). With one thread and ``deliver`` (a
-    streamed run: the chunks go to a Welch accumulator and a file), the run is pipelined
-    (:func:`_pipelined`) unless ``FRFID_RIG_PIPELINE=0``.
+    written to when its ``finally`` removes it). With ``deliver`` (a streamed run: the
+    chunks go to a Welch accumulator and a file) the run is pipelined
+    (:func:`_pipelined`: the experiments in the threads, ``deliver`` in the calling
+    thread) unless ``FRFID_RIG_PIPELINE=0``, which calls the sink from the experiment
+    threads as a run without ``deliver`` does. ``prepare``: called in the calling thread
+    before the first ``deliver`` (pipelined: while the workers compute; otherwise before
+    any experiment starts).
     """
     workers = rig_threads(n_experiments)
+    if deliver is not None and _pipelining():
+        return _pipelined(run, n_experiments, deliver, workers, prepare)
+    for step in prepare:
+        step()
     if workers == 1:
-        if deliver is not None and os.environ.get("FRFID_RIG_PIPELINE", "").strip() != "0":
-            return _pipelined(run, n_experiments, deliver)
         return [run(k) for k in range(n_experiments)]
     stop = threading.Event()
     pool = ThreadPoolExecutor(workers, thread_name_prefix="frfid-rig")
@@ -511,29 +532,67 @@ def _each_experiment(run: Callable[..., Any], n_experiments: int,
         pool.shutdown(wait=True, cancel_futures=True)
 
 
-_DONE = object()  # the pipelined worker's last item
+def _pipelining() -> bool:
+    """Whether a streamed run is pipelined (:func:`_pipelined`; ``FRFID_RIG_PIPELINE=0``
+    turns it off)."""
+    return os.environ.get("FRFID_RIG_PIPELINE", "").strip() != "0"
+
+
+class _Once:
+    """A value computed once, by the first thread that asks (the others wait for it); an
+    error is kept and raised again to every caller."""
+
+    def __init__(self, make: Callable[[], Any]) -> None:
+        self._make, self._lock = make, threading.Lock()
+        self._value: Any = None
+        self._error: BaseException | None = None
+        self._done = False
+
+    def get(self) -> Any:
+        with self._lock:
+            if not self._done:
+                try:
+                    self._value = self._make()
+                except BaseException as exc:
+                    self._error = exc
+                    raise
+                finally:
+                    self._done = True
+            if self._error is not None:
+                raise self._error
+            return self._value
+
+
+_DONE = object()  # a pipelined worker's last item
 
 
 class _Failed:
-    """The pipelined worker's error, handed to the calling thread."""
+    """A pipelined worker's error, handed to the calling thread."""
 
     def __init__(self, error: BaseException) -> None:
         self.error = error
 
 
 def _pipelined(run: Callable[..., Any], n_experiments: int,
-               deliver: Callable[..., None]) -> list[Any]:
-    """The experiments one after the other in a worker thread (excitation, noise draws,
-    the rig kernel), each chunk handed to the calling thread, which ``deliver``s it (the
-    Welch accumulator and the file writes) while the worker computes the next one: the
-    two halves of the work overlap on two cores instead of alternating (the samples and
-    the order of ``deliver`` calls per experiment are those of the sequential run). At
-    most one chunk waits between them. An error on either side, or a signal in the
-    calling thread, stops the worker after its current chunk; the first error propagates
-    once the worker has returned."""
+               deliver: Callable[..., None], producers: int = 1,
+               prepare: tuple[Callable[[], Any], ...] = ()) -> list[Any]:
+    """The experiments in ``producers`` worker threads (excitation, noise draws, the rig
+    kernel; each worker takes the next experiment not yet started), each chunk handed to
+    the calling thread, which ``deliver``s it (the Welch accumulator and the file writes)
+    while the workers compute the next ones: the rig and the sink overlap on the cores
+    instead of alternating. The samples and the order of ``deliver`` calls per experiment
+    are those of the sequential run (an experiment's chunks come from one worker, in
+    order); chunks of different experiments arrive in the order they are ready. At most
+    one chunk waits in the queue (and one more per worker). An error on either side, or a
+    signal in the calling thread, stops the workers after their current chunk; the first
+    error propagates once every worker has returned. ``prepare``: called in the calling
+    thread once the workers have started (work the sink needs that does not depend on
+    the samples: imports, kernel loads)."""
     chunks: queue.Queue = queue.Queue(maxsize=1)
     stop = threading.Event()
-    results: list[Any] = []
+    results: list[Any] = [None] * n_experiments
+    pending = iter(range(n_experiments))
+    taking = threading.Lock()
 
     def put(item: Any) -> None:
         while not stop.is_set():
@@ -544,10 +603,14 @@ def _pipelined(run: Callable[..., Any], n_experiments: int,
                 continue
         raise _CancelledError
 
+    def next_experiment() -> int | None:
+        with taking:
+            return next(pending, None)
+
     def work() -> None:
         try:
-            for k in range(n_experiments):
-                results.append(run(k, stop, lambda *chunk: put(chunk)))
+            while (k := next_experiment()) is not None:
+                results[k] = run(k, stop, lambda *chunk: put(chunk))
             put(_DONE)
         except _CancelledError:
             return
@@ -557,25 +620,33 @@ def _pipelined(run: Callable[..., Any], n_experiments: int,
             except _CancelledError:
                 return
 
-    worker = threading.Thread(target=work, name="frfid-rig", daemon=True)
-    worker.start()
+    workers = [threading.Thread(target=work, name=f"frfid-rig-{i}", daemon=True)
+               for i in range(max(1, min(producers, n_experiments)))]
+    for worker in workers:
+        worker.start()
+    finished = 0
     try:
-        while True:
+        for step in prepare:
+            step()
+        while finished < len(workers):
             try:
                 item = chunks.get(timeout=0.05)
             except queue.Empty:
-                if not worker.is_alive() and chunks.empty():
-                    raise RuntimeError("the rig's worker thread ended without a result"
+                if not any(w.is_alive() for w in workers) and chunks.empty():
+                    raise RuntimeError("the rig's worker threads ended without a result"
                                        ) from None
                 continue
             if item is _DONE:
-                return results
-            if isinstance(item, _Failed):
+                finished += 1
+            elif isinstance(item, _Failed):
                 raise item.error
-            deliver(*item)
+            else:
+                deliver(*item)
+        return results
     finally:
         stop.set()
-        worker.join()
+        for worker in workers:
+            worker.join()
 
 
 class _Ticks:
