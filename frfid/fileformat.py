@@ -759,7 +759,7 @@ def _feed_value(h: Any, value: Any) -> None:
 
 
 def content_stamp(source: str | Path | h5py.Group, groups: tuple[str, ...] = ("frf",)) -> str:
-    """SHA-256 (hex) of what a stage reads from a file: the ``groups``' every member's
+    """BLAKE2b (hex, 32 bytes) of what a stage reads from a file: the ``groups``' every member's
     name, attributes but ``created``/``frfid_version``, dataset dtype, shape and bytes
     (:func:`feed_content`).
 
@@ -767,13 +767,15 @@ def content_stamp(source: str | Path | h5py.Group, groups: tuple[str, ...] = ("f
     reads the FRF and :func:`frfid.fit.store.write_fits` compares it under the update's
     lock (``frfid tune``: ``/frf`` and ``/fit``, :func:`frfid.tune.store.write_tunes`), so
     a measurement or fit that landed meanwhile is never overwritten by a stale result.
+    The stamp is compared within one process, never stored: BLAKE2b rather than SHA-256
+    for speed (1.6-1.8x here; a measurement's ``/frf`` is 6 MB, stamped twice per stage).
     """
     if not isinstance(source, h5py.Group):
         with open_for_reading(source) as f:
             return content_stamp(f, groups)
     import hashlib
 
-    h = hashlib.sha256()
+    h = hashlib.blake2b(digest_size=32)
     feed_content(h, source, groups)
     return h.hexdigest()
 
@@ -805,16 +807,43 @@ def unchanged_by(path: str | Path, change: Callable[[h5py.File], None]) -> bool:
 
 def _same_content(a: h5py.Group, b: h5py.Group, skip: frozenset[str] = frozenset()) -> bool:
     """Equal members, attributes and dataset bytes (dtype and shape too), ignoring
-    :data:`_TIMESTAMPS` and the top-level members named in ``skip``: equal
-    :func:`feed_content` digests."""
-    import hashlib
+    :data:`_TIMESTAMPS` and the top-level members named in ``skip``: what equal
+    :func:`feed_content` digests mean, compared member by member (and stopping at the
+    first difference) instead of hashing both trees: SHA-256 of a measurement's 6 MB
+    ``/frf`` twice cost ~0.1 s of CPU per update of a warm pipeline (issue 15 item 4)."""
+    if not _same_attrs(a, b):
+        return False
+    names = sorted(n for n in a if n not in skip)
+    return names == sorted(n for n in b if n not in skip) and all(
+        _same_member(a[n], b[n]) for n in names)
 
-    digests = []
-    for tree in (a, b):
-        h = hashlib.sha256()
-        feed_content(h, tree, skip_attrs=_TIMESTAMPS, skip_members=skip)
-        digests.append(h.digest())
-    return digests[0] == digests[1]
+
+def _same_member(a: Any, b: Any) -> bool:
+    """One member of :func:`_same_content`: a group's attributes and members, or a
+    dataset's attributes and value (:func:`_same_value`)."""
+    if isinstance(a, h5py.Dataset) != isinstance(b, h5py.Dataset) or not _same_attrs(a, b):
+        return False
+    if isinstance(a, h5py.Dataset):
+        return _same_value(a[()], b[()])
+    names = sorted(a)
+    return names == sorted(b) and all(_same_member(a[n], b[n]) for n in names)
+
+
+def _same_attrs(a: Any, b: Any) -> bool:
+    keys = sorted(set(a.attrs) - _TIMESTAMPS)
+    return keys == sorted(set(b.attrs) - _TIMESTAMPS) and all(
+        _same_value(a.attrs[k], b.attrs[k]) for k in keys)
+
+
+def _same_value(a: Any, b: Any) -> bool:
+    """What :func:`_feed_value` feeds, equal: dtype, shape and bytes (an object array, i.e.
+    variable-length strings, by its items' repr)."""
+    x, y = np.asarray(a), np.asarray(b)
+    if x.dtype.str != y.dtype.str or x.shape != y.shape:
+        return False
+    if x.dtype.kind == "O":
+        return repr(x.tolist()) == repr(y.tolist())
+    return x.tobytes() == y.tobytes()
 
 
 def write_root_attrs(f: h5py.File, robot: str) -> None:
