@@ -19,9 +19,9 @@ Prints, measured in this run:
 - both environments in two processes started at once (no GIL) against the same
   processes one after the other: how far two threads could scale on this machine;
 - the previous versions: the same scenario and models (the robot files' second-order
-  parts) run by frfid at the commits ``--previous REV[,REV...]`` (default 99348de, the
-  commit issue 15 measured, 456bbe2, main before stop 20's kernel work, and 03d55d6,
-  main before stop 21's),
+  parts) run by frfid at the commits ``--previous REV[,REV...]`` (default 2e011fb, main
+  before stop 25's kernel work, 4990a1c, main before stop 24's, and 99348de, the commit
+  issue 15 measured; older baselines: 456bbe2, main before stop 20, 03d55d6, stop 21),
   extracted with ``git archive`` into a folder per commit under
   ``$XDG_CACHE_HOME/frfid-bench/trees`` (kept, so that numba's cache beside an old
   tree's sources survives and the old kernels are compiled once, not at every run) and
@@ -61,8 +61,11 @@ TARGET_RATIO = 1000.0  # issue 15: per environment on one core (2x that on two t
 PREVIOUS = "99348de"
 # main before issue 15's kernel work of stop 20 (c10b's kernel): the second baseline
 SESSION_START = "456bbe2"
-# main before stop 21's (sim15b's): the third
+# main before stop 21's (sim15b's)
 STOP_START = "03d55d6"
+# main before stop 24's packed records (sim15e) and before stop 25's (sim15f): the defaults
+STOP24_START = "4990a1c"
+STOP25_START = "2e011fb"
 TREES = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "frfid-bench" / "trees"
 REPO = Path(__file__).resolve().parent.parent
 # one timing of the report scenario per environment, robot-file models, best of ROUNDS:
@@ -224,7 +227,7 @@ def previous_version(revs: list[str], rounds: int = 3,
 def main(argv: list[str] | None = None) -> list[dict]:
     argv = sys.argv[1:] if argv is None else argv
     revs = next((a.split("=", 1)[1] for a in argv if a.startswith("--previous=")),
-                f"{PREVIOUS},{SESSION_START},{STOP_START}").split(",")
+                f"{STOP25_START},{STOP24_START},{PREVIOUS}").split(",")
     quick = "--quick" in argv
     if quick:
         revs = revs[:1]

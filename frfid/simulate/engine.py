@@ -31,8 +31,9 @@ The sample loop is one numba-compiled function (:func:`_kernel`); ``use_numba=Fa
 runs the same Python code uncompiled (and ``FRFID_NO_NUMBA=1`` makes every helper plain
 Python too), with the same numbers.
 
-Kernel data (``_kernel(k_start, k_stop, settings, master, slave, ctrl, signals, state,
-out, channel, scratch)``; NamedTuples of arrays, which numba takes as single arguments)::
+Kernel data (``_kernel(k_start, k_stop, epoch, settings, master, slave, ctrl, signals,
+state, out, channel, scratch)``; NamedTuples of arrays, which numba takes as single
+arguments)::
 
     settings  LoopSettings     dt (s), substeps, env_mode, env (ENV_* layout of plant.py)
     master    PlantArrays      the master robot (plant.py): A, B, C, ..., kinematics
@@ -155,6 +156,9 @@ MAX_STATE = 1e12
 # flagged as too coarse: ode3 at the default 0.5 ms step stays near 1e-5 on the report
 # scenario; 1e-3 means the step is ~5x too long for the plant's fastest modes
 ENERGY_DRIFT_LIMIT = 1e-3
+# kernel epochs (one simulated second each) per kernel call: progress and Ctrl-C every ~8 s
+# simulated (a few tens of ms)
+CALL_EPOCHS = 8
 
 
 
@@ -307,10 +311,11 @@ class ChannelArrays(NamedTuple):
         ``PASSIVITY_NONE``, ``PASSIVITY_TDPA`` or ``PASSIVITY_WAVE``.
     recv_m2s, recv_s2m : ndarray of int64, shape (N,)
         Per receive sample the index of the packet in use (-1: none yet).
-    hist_m2s : ndarray, shape (N, M2S_SIZE + 1)
-        Sent master packets, last column the master's channel input energy (J).
-    hist_s2m : ndarray, shape (N, S2M_SIZE + 1)
-        Sent slave packets, last column the slave's channel input energy (J).
+    hist_m2s : ndarray, shape (P, M2S_SIZE + 1)
+        Sent master packets, last column the master's channel input energy (J): packet k
+        in row ``k & mask``.
+    hist_s2m : ndarray, shape (P, S2M_SIZE + 1)
+        Sent slave packets, last column the slave's channel input energy (J), the same way.
     init_m2s, init_s2m : ndarray
         What a receiver holds before the first packet arrives.
     energy : ndarray, shape (CH_SIZE,)
@@ -319,6 +324,12 @@ class ChannelArrays(NamedTuple):
         Bound of the passivity controller's damping, N m s/rad.
     wave : ndarray, shape (WV_SIZE,)
         The wave channel's parameters, layout ``WV_*``.
+    mask : int
+        Row of packet k in the histories: ``k & mask``. -1 keeps every packet (P = N: the
+        wave channel's energy balance reads them after the run); otherwise P is a power of
+        two above the schedules' longest lag (a receiver never reads a packet older than
+        that) and the histories are rings (P = 1 for the ideal link), which spares the run
+        the first touch of ~3.5 MB of pages.
     """
 
     mode: int
@@ -331,6 +342,7 @@ class ChannelArrays(NamedTuple):
     energy: np.ndarray
     max_damping: float
     wave: np.ndarray
+    mask: int
 
 
 # rows of Scratch.vec
@@ -340,7 +352,8 @@ V_SIZE = 15
 
 
 class Scratch(NamedTuple):
-    """The kernel's working arrays, zeroed before each call (the kernel allocates nothing).
+    """The kernel's working arrays, zeroed at each epoch's start (the kernel allocates
+    nothing; :func:`_fresh_start`).
 
     Attributes
     ----------
@@ -470,23 +483,26 @@ def _force_pid(gains, state, row, e, enabled, dt):
 
 
 @maybe_jit(inline=True, contract=True)
-def _channel(k, sent, energy_in, hist, recv, init, received):
-    """Send packet k (with the sender's input energy) and receive the scheduled one.
+def _channel(k, sent, energy_in, hist, recv, init, received, mask):
+    """Send packet k (with the sender's input energy) into row ``k & mask`` of the
+    history and receive the scheduled one.
 
     Returns the channel input energy of the other side as received, J.
     """
     n = sent.shape[0]
+    row = k & mask
     for i in range(n):
-        hist[k, i] = sent[i]
-    hist[k, n] = energy_in
+        hist[row, i] = sent[i]
+    hist[row, n] = energy_in
     j = recv[k]
     if j < 0:
         for i in range(n):
             received[i] = init[i]
         return init[n]
+    row = j & mask
     for i in range(n):
-        received[i] = hist[j, i]
-    return hist[j, n]
+        received[i] = hist[row, i]
+    return hist[row, n]
 
 
 @maybe_jit(inline=True, contract=True)
@@ -630,14 +646,43 @@ def _records_to_state(rec_m, rec_s, rsm, rss, diag):
         diag[D_RATE_M + side] = rec[R_DIAG + RD_RATE]
 
 
+@maybe_jit(inline=True, contract=True)
+def _fresh_start(scratch, master, slave, xm, xs, rsm, rss, diag, env):
+    """What every ``epoch`` of samples starts from: the scratch zeroed, both robots'
+    records packed from the state carried (the sin/cos caches invalid)."""
+    for a in (scratch.robots, scratch.vec, scratch.m2s, scratch.s2m):
+        for i in range(a.shape[0]):
+            for j in range(a.shape[1]):
+                a[i, j] = 0.0
+    trig = scratch.trig
+    for i in range(trig.shape[0]):
+        for j in range(trig.shape[1]):
+            for r in range(trig.shape[2]):
+                trig[i, j, r] = 0.0
+        trig[i, 0] = 1e9
+    rec_m = scratch.robots[0]
+    rec_s = scratch.robots[1]
+    _pack(rec_m, master.A, master.B, master.C, master.CA, master.CA2, master.CAB,
+          master.coupling, master.coulomb, master.friction_velocity, master.kin_params, xm,
+          rsm, env, 1.0 if companion_form(master.A, master.B) else 0.0)
+    _pack(rec_s, slave.A, slave.B, slave.C, slave.CA, slave.CA2, slave.CAB,
+          slave.coupling, slave.coulomb, slave.friction_velocity, slave.kin_params, xs,
+          rss, env, 1.0 if companion_form(slave.A, slave.B) else 0.0)
+    _diag_to_records(diag, rec_m, rec_s)
+
+
 @maybe_jit(refcounts=False, contract=True)
-def _kernel(k_start, k_stop, settings, master, slave, ctrl, signals, state, out, channel,
-            scratch):
+def _kernel(k_start, k_stop, epoch, settings, master, slave, ctrl, signals, state, out,
+            channel, scratch):
     """Run samples k_start..k_stop-1 (the groups: see the module docstring).
 
+    Every ``epoch`` samples from k_start the working arrays start afresh
+    (:func:`_fresh_start`): the numbers depend on the epoch (the sin/cos caches and the
+    records restart at its boundaries), never on how the samples are split into calls
+    when each call starts at a multiple of it.
+
     Compiled without reference counts (see :func:`frfid.jitcache.maybe_jit`): it
-    allocates nothing, its working arrays come zeroed in ``scratch``
-    (:class:`Scratch`).
+    allocates nothing, its working arrays are ``scratch`` (:class:`Scratch`).
 
     Returns
     -------
@@ -650,14 +695,10 @@ def _kernel(k_start, k_stop, settings, master, slave, ctrl, signals, state, out,
     """
     dt, substeps, env_mode, env = settings.dt, settings.substeps, settings.env_mode, settings.env
     holonomic = env_mode == ENV_HOLONOMIC
-    mA, mB, mC, mCA, mCA2, mCAB = master.A, master.B, master.C, master.CA, master.CA2, master.CAB
-    mM, mcoul, mvf = master.coupling, master.coulomb, master.friction_velocity
-    mmodel, mp, msat, mquant = master.kin_model, master.kin_params, master.saturation, \
-        master.quantisation
-    sA, sB, sC, sCA, sCA2, sCAB = slave.A, slave.B, slave.C, slave.CA, slave.CA2, slave.CAB
-    sM, scoul, svf = slave.coupling, slave.coulomb, slave.friction_velocity
-    smodel, sp, ssat, squant = slave.kin_model, slave.kin_params, slave.saturation, \
-        slave.quantisation
+    mC, mmodel, mp, msat, mquant = master.C, master.kin_model, master.kin_params, \
+        master.saturation, master.quantisation
+    sC, smodel, sp, ssat, squant = slave.C, slave.kin_model, slave.kin_params, \
+        slave.saturation, slave.quantisation
     selbow = slave.elbow
     fb, fa, fz, fpid, fstate = ctrl.b, ctrl.a, ctrl.z, ctrl.pid, ctrl.pid_state
     q_op, force_d, force_on = signals.q_operator, signals.force_desired, signals.force_on
@@ -670,7 +711,7 @@ def _kernel(k_start, k_stop, settings, master, slave, ctrl, signals, state, out,
     ch_mode, ch_e, ch_damp, ch_wave = channel.mode, channel.energy, channel.max_damping, \
         channel.wave
     recv_m2s, recv_s2m = channel.recv_m2s, channel.recv_s2m
-    hist_m2s, hist_s2m = channel.hist_m2s, channel.hist_s2m
+    hist_m2s, hist_s2m, ch_mask = channel.hist_m2s, channel.hist_s2m, channel.mask
     init_m2s, init_s2m = channel.init_m2s, channel.init_s2m
     pc_on = ch_mode == PASSIVITY_TDPA
     wave_on = ch_mode == PASSIVITY_WAVE
@@ -680,15 +721,8 @@ def _kernel(k_start, k_stop, settings, master, slave, ctrl, signals, state, out,
     rec_s = scratch.robots[1]
     nxm = xm.shape[1]
     nxs = xs.shape[1]
-    _pack(rec_m, mA, mB, mC, mCA, mCA2, mCAB, mM, mcoul, mvf, mp, xm, rsm, env,
-          1.0 if companion_form(mA, mB) else 0.0)
-    _pack(rec_s, sA, sB, sC, sCA, sCA2, sCAB, sM, scoul, svf, sp, xs, rss, env,
-          1.0 if companion_form(sA, sB) else 0.0)
-    _diag_to_records(diag, rec_m, rec_s)
     trig = scratch.trig
     trig_qm, trig_qs, trig_xm, trig_xs = trig[0], trig[1], trig[2], trig[3]
-    for j in range(4):
-        trig[j, 0] = 1e9
     qm, qs, zero3, jcm, jcs = vec[V_QM], vec[V_QS], vec[V_ZERO], vec[V_JCM], vec[V_JCS]
     tau_o, tau_m, tau_s, tau_p = vec[V_TAU_O], vec[V_TAU_M], vec[V_TAU_S], vec[V_TAU_P]
     e_s, u_m, vm, vs = vec[V_E_S], vec[V_U_M], vec[V_VM], vec[V_VS]
@@ -696,7 +730,13 @@ def _kernel(k_start, k_stop, settings, master, slave, ctrl, signals, state, out,
     m2s_sent, m2s_recv = scratch.m2s[0], scratch.m2s[1]
     s2m_sent, s2m_recv = scratch.s2m[0], scratch.s2m[1]
     h = dt / substeps
+    k_epoch = k_start  # the next fresh start (one site: the loop body is compiled once)
     for k in range(k_start, k_stop):
+        if k == k_epoch:
+            if k != k_start:
+                _records_to_state(rec_m, rec_s, rsm, rss, diag)
+            _fresh_start(scratch, master, slave, xm, xs, rsm, rss, diag, env)
+            k_epoch += epoch
         fm = st[ST_F_M]
         fs = st[ST_F_S]
         am = int(st[ST_TOUCH_M])
@@ -724,14 +764,14 @@ def _kernel(k_start, k_stop, settings, master, slave, ctrl, signals, state, out,
         if wave_on:
             s2m_sent[S2M_V] = -fs / math.sqrt(2.0 * ch_wave[WV_B])
         e_in_s_rx = _channel(k, s2m_sent, ch_e[CH_IN_S], hist_s2m, recv_s2m, init_s2m,
-                             s2m_recv)
+                             s2m_recv, ch_mask)
         f_wave_damp = 0.0
         if wave_on:
             v_rx = s2m_recv[S2M_V] if _wave_fresh(recv_s2m, k, ch_e, CH_WAVE_USED_S2M) else 0.0
             s2m_recv[S2M_F], f_wave_damp, m2s_sent[M2S_U] = _wave_master(
                 k, m2s_sent[M2S_Y], v_rx, ch_wave, ch_e, dt)
         e_in_m_rx = _channel(k, m2s_sent, ch_e[CH_IN_M], hist_m2s, recv_m2s, init_m2s,
-                             m2s_recv)
+                             m2s_recv, ch_mask)
         if wave_on:
             u_rx = m2s_recv[M2S_U] if _wave_fresh(recv_m2s, k, ch_e, CH_WAVE_USED_M2S) else 0.0
             m2s_recv[M2S_Y] = _wave_slave(u_rx, fs, m2s_recv[M2S_Y], ch_wave, ch_e, dt)
@@ -803,8 +843,10 @@ def _kernel(k_start, k_stop, settings, master, slave, ctrl, signals, state, out,
         st[ST_F_S] = fs_end if fs_end > 0.0 else 0.0
         st[ST_TOUCH_M] = am
         st[ST_TOUCH_S] = as_
-    _records_to_state(rec_m, rec_s, rsm, rss, diag)
+    if k_stop > k_start:
+        _records_to_state(rec_m, rec_s, rsm, rss, diag)
     return OK, k_stop, 0.0
+
 
 
 # --- the driver ---------------------------------------------------------------------------
@@ -1072,12 +1114,33 @@ def _channel_arrays(params: ChannelParams, n: int, rate_hz: float,
     wave[WV_DRIFT] = params.wave_drift_gain
     mode = {"tdpa": PASSIVITY_TDPA, "wave": PASSIVITY_WAVE}.get(params.passivity,
                                                                 PASSIVITY_NONE)
+    rows, mask = _history_rows(schedule, n, mode == PASSIVITY_WAVE)
     return ChannelArrays(
         mode=mode, recv_m2s=schedule[0], recv_s2m=schedule[1],
-        hist_m2s=np.zeros((n, M2S_SIZE + 1)), hist_s2m=np.zeros((n, S2M_SIZE + 1)),
+        hist_m2s=np.zeros((rows, M2S_SIZE + 1)), hist_s2m=np.zeros((rows, S2M_SIZE + 1)),
         init_m2s=init_m2s, init_s2m=np.zeros(S2M_SIZE + 1), energy=energy,
-        max_damping=float(params.max_damping), wave=wave,
+        max_damping=float(params.max_damping), wave=wave, mask=mask,
     )
+
+
+def _history_rows(schedules: list[np.ndarray], n: int, keep_all: bool) -> tuple[int, int]:
+    """Rows of the channel's packet histories and the row mask (:class:`ChannelArrays`).
+
+    ``keep_all``: every packet (n rows, mask -1). Else the smallest power of two P above
+    the longest lag k - recv[k] of either schedule (a packet is never read after it),
+    mask P - 1: packet k and the packet it reads share a row only when they are the same.
+
+    Examples
+    --------
+    >>> recv = np.array([-1, -1, 0, 1, 2, 3])  # a delay of two samples
+    >>> _history_rows([recv, np.arange(6)], 6, False), _history_rows([recv], 6, True)
+    ((4, 3), (6, -1))
+    """
+    if keep_all or n == 0:
+        return max(n, 1), -1
+    lag = max(int(np.max(np.arange(n) - np.where(r >= 0, r, np.arange(n)))) for r in schedules)
+    rows = 1 << int(lag).bit_length()  # > lag
+    return rows, rows - 1
 
 
 def _prepare_run(scenario: Scenario, master: Robot, slave: Robot, models: Models,
@@ -1119,7 +1182,8 @@ def _prepare_run(scenario: Scenario, master: Robot, slave: Robot, models: Models
 
 def _run_chunks(run: _Run, kernel: Callable, chunk: int, environment: str,
                 progress: Callable[[float], None] | None) -> tuple[float, float]:
-    """Run the kernel over the whole record, ``chunk`` samples a call (progress, Ctrl-C).
+    """Run the kernel over the whole record in epochs of ``chunk`` samples (the kernel's
+    ``epoch``), ``CALL_EPOCHS`` of them a call (progress, Ctrl-C).
 
     Returns the kernel's load/compile time and the simulation's wall time, s.
     """
@@ -1129,14 +1193,18 @@ def _run_chunks(run: _Run, kernel: Callable, chunk: int, environment: str,
     nx = (run.state.x_master.shape[1], run.state.x_slave.shape[1])
     # The first call in a process compiles (or loads from the cache) the numba kernel; a
     # zero-sample call does that up front so that the wall time measures the simulation.
+    scratch = _scratch(*nx)
     compile0 = time.perf_counter()
-    kernel(0, 0, *args, _scratch(*nx))
+    kernel(0, 0, chunk, *args, scratch)
     compile_s = time.perf_counter() - compile0
     wall0 = time.perf_counter()
+    # several epochs a call: a call costs ~35 us of dispatch (numba reads the types of its
+    # ~40 arrays), and progress every CALL_EPOCHS simulated epochs is often enough
+    step = chunk * CALL_EPOCHS
     k = 0
     while k < n:
-        k_stop = min(n, k + chunk)
-        status, k_fail, value = kernel(k, k_stop, *args, _scratch(*nx))
+        k_stop = min(n, k + step)
+        status, k_fail, value = kernel(k, k_stop, chunk, *args, scratch)
         if status != OK:
             _raise_failure(status, int(k_fail), float(value), run, environment)
         k = k_stop

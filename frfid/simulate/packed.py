@@ -152,7 +152,8 @@ R_RS = R_SINV + 1  # the step record (RS_SIZE), layout plant.RS_*
 R_DIAG = R_RS + RS_SIZE  # this robot's step diagnostics (RD_*)
 RD_VIOLATION, RD_PENETRATION, RD_STARTS, RD_RATE = 0, 1, 2, 3
 R_GINV = R_DIAG + 4  # 1 / G_i (3), N m s^2/rad: the energy's inertias
-R_FIXED = R_GINV + 3
+R_MU = R_GINV + 3  # M u (3), N m: the coupled torques, constant over the period
+R_FIXED = R_MU + 3
 
 
 @maybe_jit(inline=True, contract=True)
@@ -294,10 +295,7 @@ def _torque_part(R, src, dst, env_mode, active, y, ydot, djqd, s_inv, nx, deriva
     _, _, _, _, _, oa, ob, _, _, _ = offsets(nx)
     yddot_free = djqd
     for i in range(N):
-        mu = 0.0
-        for k in range(N):
-            mu += R[R_M + N * i + k] * R[R_U + k]
-        mu = mu - R[dst + i * nx]
+        mu = R[R_MU + i] - R[dst + i * nx]
         yddot_free += R[R_JC + i] * (R[dst + i * nx + 1] + R[R_CAB + i] * mu)
         if derivative:
             R[dst + i * nx] = mu
@@ -441,6 +439,11 @@ def _period(R, h, substeps, model, env_mode, holonomic, active, nx):
     """``substeps`` steps of length h under the held torques R[R_U:], with the engine's
     per-step diagnostics (engine._track_contact) in R[R_DIAG:]."""
     R[R_RS + RS_VALID] = 0.0  # new torques: the stored derivative is stale
+    for i in range(N):  # M u, the torques' part of every evaluation of the period
+        mu = 0.0
+        for k in range(N):
+            mu += R[R_M + N * i + k] * R[R_U + k]
+        R[R_MU + i] = mu
     F_end = 0.0
     for step in range(substeps):
         F, touching, c, cdot, F_end = _step(R, h, model, env_mode, active,
