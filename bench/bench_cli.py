@@ -7,13 +7,15 @@
   pays, a fresh ``python -c "import numpy, h5py"``; and the same command run by frfid at
   the commit ``--previous=REV`` (default 53ce868, main before stop 23's start-up work),
   extracted with ``git archive`` (bench/bench_simulate.py's kept trees). Also printed:
-  ``python -c "import scipy.signal"`` alone (what the measure path no longer imports) and
-  the measure with two experiments at once (``FRFID_RIG_THREADS=2``; the default is one
-  per two cores, so one after the other on a 2-core machine: this row re-checks that)
-  and without the pipelined rig (``FRFID_RIG_PIPELINE=0``: the rig's next chunk is no
-  longer computed while the Welch sums and the file take the last one).
-  ``--rounds=N`` sets the interleaved rounds (default 3, 1 with ``--quick``; each row's
-  best is printed beside the median). ``--pipeline-previous`` adds the warm pipeline of
+  ``python -c "import scipy.signal"`` alone (what the measure path no longer imports),
+  every module the command imports in one fresh process (its import floor), the
+  measure with two and with one rig worker thread (``FRFID_RIG_THREADS=2`` / ``=1``: the
+  experiments run in the workers, each chunk going to the Welch sums and the file in
+  the calling thread while the workers compute the next; the default is the row
+  "now") and without that pipeline (``FRFID_RIG_PIPELINE=0``: the sink runs in the
+  experiment threads). ``--rounds=N`` sets the interleaved rounds (default 3, 1 with
+  ``--quick``; each row's best and its CPU time, best and median, are printed beside the
+  median). ``--pipeline-previous`` adds the warm pipeline of
   frfid at ``--previous`` (its first run compiles that version's simulator kernel:
   minutes, once per cache folder).
 - the warm ``frfid pipeline`` (its measurements reused, as a second run finds them;
@@ -43,16 +45,30 @@ FRFID = [sys.executable, "-m", "frfid_cli.app"]
 
 
 def _run(cmd: list[str], cwd: Path, env: dict | None = None,
-         stages: list[dict] | None = None) -> float:
+         stages: list[dict] | None = None, cpu: list[float] | None = None) -> float:
+    """Wall time of ``cmd`` in a fresh process (its CPU time, user + system of the process
+    and its threads, appended to ``cpu``)."""
+    cpu0 = _children_cpu_s()
     t0 = time.perf_counter()
-    out = subprocess.run(cmd, cwd=cwd, capture_output=True, text=True,
-                         env={**os.environ, **(env or {})})
+    proc = subprocess.Popen(cmd, cwd=cwd, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True, env={**os.environ, **(env or {})})
+    stdout, stderr = proc.communicate()  # reaps the child: its CPU joins RUSAGE_CHILDREN
     wall = time.perf_counter() - t0
-    if out.returncode != 0:
-        raise RuntimeError(f"{' '.join(cmd)} failed: {out.stderr.strip()[-500:]}")
+    if proc.returncode != 0:
+        raise RuntimeError(f"{' '.join(cmd)} failed: {stderr.strip()[-500:]}")
+    if cpu is not None:
+        cpu.append(_children_cpu_s() - cpu0)
     if stages is not None:  # a --json run: keep the command's own stage times
-        stages.append(json.loads(out.stdout).get("timing_s", {}))
+        stages.append(json.loads(stdout).get("timing_s", {}))
     return wall
+
+
+def _children_cpu_s() -> float:
+    """User + system CPU seconds of this process's reaped children (threads included)."""
+    import resource
+
+    ru = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return ru.ru_utime + ru.ru_stime
 
 
 def _frfid_cmd() -> list[str]:
@@ -71,10 +87,12 @@ def main(argv: list[str] | None = None) -> list[dict]:
                         "--plot", str(tmp / "plots")]
         first = _run(pipe, tmp)
         stages: list[dict] = []
-        warm = float(np.median([_run(pipe + ["--json"], tmp, stages=stages)
+        cpu: list[float] = []
+        warm = float(np.median([_run(pipe + ["--json"], tmp, stages=stages, cpu=cpu)
                                 for _ in range(2)]))
         print(f"frfid pipeline: first run (measuring) {first:.1f} s; warm (measurements "
-              f"reused) median of 2: {warm:.1f} s")
+              f"reused) median of 2: {warm:.1f} s (CPU " + ", ".join(f"{x:.1f}" for x in cpu)
+              + " s)")
         for st in stages:  # where a warm run's time goes (the pipeline's own timing_s)
             rest = warm - sum(st.values())
             print("  warm stages: " + ", ".join(f"{k} {v:.1f} s" for k, v in st.items())
@@ -91,6 +109,9 @@ def main(argv: list[str] | None = None) -> list[dict]:
 
 
 PREVIOUS = "53ce868"  # main before stop 23's start-up work (issue 15 item 4)
+# every module `frfid measure --robot` imports (its import floor: the row "imports")
+MEASURE_IMPORTS = ("import frfid_cli.app, frfid_cli.measure, frfid.workflow.measure, "
+                   "typer._adapters, numba, scipy.linalg, scipy.fft")
 # a tree's frfid, run as the console script runs it; -P keeps the working folder off sys.path
 AS_SCRIPT = "import sys; from frfid_cli.app import main; sys.argv[0] = 'frfid'; main()"
 
@@ -115,33 +136,41 @@ def _measure_rows(tmp: Path, frfid: list[str], argv: list[str]) -> list[dict]:
     cmds = {
         "now": (frfid + args, None),
         "2 threads": (frfid + args, {"FRFID_RIG_THREADS": "2"}),
+        "1 thread": (frfid + args, {"FRFID_RIG_THREADS": "1"}),
         "no pipeline": (frfid + args, {"FRFID_RIG_PIPELINE": "0"}),
         "previous": ([sys.executable, "-P", "-c", AS_SCRIPT, *args], {"PYTHONPATH": str(old)}),
         "numpy+h5py": ([sys.executable, "-c", "import numpy, h5py"], None),
+        "imports": ([sys.executable, "-c", MEASURE_IMPORTS], None),
         "scipy.signal": ([sys.executable, "-c", "import scipy.signal"], None),
     }
     for name in ("now", "previous"):  # kernels compiled or loaded once
         _run(cmds[name][0], tmp, cmds[name][1])
     t: dict[str, list[float]] = {name: [] for name in cmds}
+    c: dict[str, list[float]] = {name: [] for name in cmds}
     rounds = next((int(a.split("=", 1)[1]) for a in argv if a.startswith("--rounds=")),
                   1 if "--quick" in argv else 3)
     for _ in range(rounds):
         for name, (cmd, env) in cmds.items():
-            t[name].append(_run(cmd, tmp, env))
+            t[name].append(_run(cmd, tmp, env, cpu=c[name]))
     med = {name: float(np.median(v)) for name, v in t.items()}
     print(f"frfid measure --robot slave (fresh process, file written), median of "
-          f"{len(t['now'])} interleaved rounds: {med['now']:.2f} s (two experiments at "
-          f"once, FRFID_RIG_THREADS=2: {med['2 threads']:.2f} s; not pipelined, "
-          f"FRFID_RIG_PIPELINE=0: {med['no pipeline']:.2f} s); frfid {rev}: "
-          f"{med['previous']:.2f} s; python + numpy + h5py alone {med['numpy+h5py']:.2f} s; "
-          f"python + import scipy.signal alone {med['scipy.signal']:.2f} s")
+          f"{len(t['now'])} interleaved rounds: {med['now']:.2f} s (FRFID_RIG_THREADS=2, two "
+          f"rig workers: {med['2 threads']:.2f} s; =1: {med['1 thread']:.2f} s; the sink "
+          f"in the rig's threads, FRFID_RIG_PIPELINE=0: {med['no pipeline']:.2f} s); frfid "
+          f"{rev}: {med['previous']:.2f} s; python + numpy + h5py alone "
+          f"{med['numpy+h5py']:.2f} s; python + every module the command imports "
+          f"{med['imports']:.2f} s; python + import scipy.signal alone "
+          f"{med['scipy.signal']:.2f} s")
     for name, v in t.items():
-        print(f"  {name:13s} best {min(v):.2f}: " + " ".join(f"{x:.2f}" for x in v))
+        print(f"  {name:13s} best {min(v):.2f}: " + " ".join(f"{x:.2f}" for x in v)
+              + f"   CPU best {min(c[name]):.2f}, median {float(np.median(c[name])):.2f}")
     return [
         {"task": "measure slave, fresh process", "frfid": med["now"],
          "baseline": med["previous"], "baseline_name": f"frfid {rev}", "target_s": 3.0},
         {"task": "measure slave vs import floor", "frfid": med["now"],
          "baseline": med["numpy+h5py"], "baseline_name": "py+numpy+h5py", "target_s": 3.0},
+        {"task": "measure slave vs its imports", "frfid": med["now"],
+         "baseline": med["imports"], "baseline_name": "its imports alone", "target_s": 3.0},
     ]
 
 

@@ -27,7 +27,7 @@ from frfid.workflow.common import check_plot_folder
 from frfid_cli.app import app
 
 
-@pytest.mark.parametrize(("value", "want"), [("", max(1, min((os.cpu_count() or 1) // 2, 3))),
+@pytest.mark.parametrize(("value", "want"), [("", max(1, min(os.cpu_count() or 1, 3))),
                                               ("1", 1), (" 2 ", 2), ("1000000", 3),
                                               ("9" * 5000, 3)])
 def test_rig_threads_values(monkeypatch: pytest.MonkeyPatch, value: str, want: int) -> None:

@@ -71,7 +71,6 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from scipy import fft as sp_fft
 
 from frfid.errors import FrfidError, named_in
 from frfid.measure.welch import fft_workers
@@ -391,6 +390,8 @@ def _spectra(d, z, settings: LocalSettings, line_range, label: str):
     d = np.asarray(d, dtype=float)
     z = np.asarray(z, dtype=float)
     top = _check_lines(d.shape[1], settings, label)
+    from scipy import fft as sp_fft  # here: `import frfid.measure` (the rig's path) needs none
+
     # X(k) / sqrt(N) (norm="ortho"), every line up to Nyquist (contiguous; the windows
     # never pass line ``top``)
     D = sp_fft.rfft(d, axis=-1, workers=fft_workers(), norm="ortho")  # (n_exp, K)
@@ -408,6 +409,8 @@ def _kernel_spectra(d, u, y, settings: LocalSettings, line_range, label: str,
     as :func:`_spectra`."""
     d = np.asarray(d, dtype=float)
     top = _check_lines(d.shape[1], settings, label)
+    from scipy import fft as sp_fft  # as in _spectra
+
     D = sp_fft.rfft(d, axis=-1, workers=fft_workers(), norm="ortho")
     lines, _ = _lines(D, top, settings, line_range, label)
     keep = min(int(lines[-1]) + settings.half_widths()[-1], top) + 1

@@ -63,7 +63,11 @@ __all__ = [
     "simulate_rig_streamed",
 ]
 
-STREAM_CHUNK_SAMPLES = 2**19  # samples per chunk of a streamed rig run (131 s at 4 kHz)
+# samples per chunk of a streamed rig run (33 s at 4 kHz): small enough that the sink works
+# on one chunk while the rig computes the next within an experiment (a 100 s record is 4
+# chunks; with 2**19 it was one, and the last experiment's Welch sums and writes all waited
+# for its whole run), large enough that the per-chunk costs stay small (issue 15 item 4)
+STREAM_CHUNK_SAMPLES = 2**17
 
 
 @dataclass
@@ -465,25 +469,28 @@ def _run(
 
 
 def rig_threads(n_experiments: int) -> int:
-    """Experiments run at once: one per two cores (``FRFID_RIG_THREADS`` overrides), at
-    least one, at most one per experiment. Each experiment has its own random stream (a
+    """Experiments run at once: one per core (``FRFID_RIG_THREADS`` overrides), at least
+    one, at most one per experiment. Each experiment has its own random stream (a
     ``SeedSequence`` child), so the samples do not depend on it. A value that is not a
     whole number >= 1 is refused (it fell back silently, or raised ValueError for a digit
     like '²'); a larger one than the experiments is capped.
 
-    Why one per two cores: each experiment's Welch transforms already run on every core
-    (:func:`frfid.measure.welch.fft_workers`), and on the 2-core development machine
-    the experiments one after the other were faster than two at once (a fresh
-    ``frfid measure --robot slave``, interleaved best of 7 at load ~4: 4.62 s against
-    5.67 s, medians 7.51 against 9.08 s, and less CPU; stop 23's quiet round 3.49 against
-    4.55 s). Machines with 4 or more cores keep parallel experiments (not measured here).
+    Why one per core: a streamed run is pipelined (:func:`_pipelined`: the experiments in
+    these worker threads, their chunks' Welch sums and file writes in the calling thread),
+    so two workers and the sink share the 2 cores of the development machine. Measured
+    in-process (a slave measurement, 3 x 100 s at 4 kHz, 6 interleaved rounds at raised
+    priority on the shared machine, load ~2.8): 1.26 s median with two workers and
+    2**17-sample chunks against 1.50 s with one worker and 2**19-sample chunks (stop 24's
+    default), three workers 1.20 s. Before the pipeline took every experiment's chunks,
+    one thread was the faster default (stop 24: 4.62 s against 5.67 s for the whole
+    command at load ~4).
     """
     env = os.environ.get("FRFID_RIG_THREADS", "").strip()
     if not env:
-        return max(1, min((os.cpu_count() or 1) // 2, n_experiments))
+        return max(1, min(os.cpu_count() or 1, n_experiments))
     if not (env.isascii() and env.isdigit() and int(env[:18]) >= 1):
         raise FrfidError(f"FRFID_RIG_THREADS {env[:40]!r}: expected a whole number of threads"
-                         " >= 1 (unset: one per two cores)")
+                         " >= 1 (unset: one per core)")
     return max(1, min(int(env[:18]) if len(env) <= 18 else n_experiments, n_experiments))
 
 
