@@ -299,109 +299,131 @@ def _flush(acc, pa, pb, sums):  # pragma: no cover - both paths
                 row[f0 + j] += complex(acc[ib, p, 0, j], acc[ib, p, 1, j])
 
 
-def _line_estimates(acc, pidx, order, lines, n_eff, S, PS, coh, H, var, Sinv, lu, l0,
+def _line_estimates(acc, pidx, order, lines, n_eff, S, PS, coh, H, var, Sinv, lu, tmp, l0,
                     l1):  # pragma: no cover - both paths
     """Every Welch output on the lines ``lines[l0:l1]`` straight from the block-laid sums.
 
     acc (n_exp, n_blocks, P, 2, PRODUCT_LINE_BLOCK) float64: the accumulator's sums;
     pidx (C, C) int64: the pair index of channels ``a <= b`` in acc (channel 0 d, then
     n_in inputs u, then n_out outputs y); order (n_in,) int64: the experiment exciting
-    input j; lines (L,) int64: the line of each output column; n_eff: effective averages.
-    Writes, at column l: S (n_in, n_in, L) = G_ud / G_dd, PS (n_out, n_in, L) =
-    G_yd / G_dd, Sinv (S^-1), H = PS S^-1, coh (n_out, n_in, L) = |G_yd|^2 / (G_dd G_yy)
-    (clipped to [0, 1], NaN as 0) and var (n_out, n_in, L) = sum_k G_vv[k, i]
-    |S^-1[k, j]|^2 / (G_dd[k] n_eff), with the residual spectrum ``G_vv = G_yy - 2 Re(H
-    G_uy) + H G_uu H^*`` (at least 0): the formulas of
-    :func:`frfid.measure.estimate.welch_from_spectra`, per line. lu (n_in, n_in) complex128
-    is scratch (S's LU factors with partial pivoting; one per thread: nothing allocated).
+    input j; lines (L,) int64 ascending: the line of each output column; n_eff: effective
+    averages. Writes, at column l: S (n_in, n_in, L) = G_ud / G_dd, PS (n_out, n_in, L) =
+    G_yd / G_dd, Sinv (S^-1; holds the identity on entry), H = PS S^-1, coh (n_out, n_in,
+    L) = |G_yd|^2 / (G_dd G_yy) (clipped to [0, 1], NaN as 0) and adds into var (n_out,
+    n_in, L; zero on entry) sum_k G_vv[k, i] |S^-1[k, j]|^2 / (G_dd[k] n_eff), with the
+    residual spectrum ``G_vv = G_yy - 2 Re(H G_uy) + H G_uu H^*`` (at least 0): the
+    formulas of :func:`frfid.measure.estimate.welch_from_spectra`, per line. A run of
+    consecutive lines in one block of sums is done together, each step in a loop over the
+    run (the block's sums are read row by row, contiguously). lu (n_in, n_in) complex128
+    and tmp (2, PRODUCT_LINE_BLOCK) float64 are scratch (one per thread: nothing
+    allocated).
     Returns 0, or 1 if S is singular on a line (an exact zero pivot, as LAPACK's).
     """
     n_in = S.shape[0]
     n_out = PS.shape[0]
     block = PRODUCT_LINE_BLOCK
     pdd = pidx[0, 0]
-    for l in range(l0, l1):
-        f = lines[l]
-        ib = f // block
-        j = f - ib * block
+    la = l0
+    while la < l1:
+        ib = lines[la] // block
+        f0 = ib * block
+        lb = la + 1  # a run of consecutive lines in one block: column l is line j0 + l
+        while lb < l1 and lines[lb] < f0 + block and lines[lb] == lines[lb - 1] + 1:
+            lb += 1
+        j0 = lines[la] - f0 - la
         for c in range(n_in):  # column c: experiment order[c]
             g = acc[order[c], ib]
-            gdd = g[pdd, 0, j]
             for a in range(n_in):
                 p = pidx[0, 1 + a]
-                S[a, c, l] = complex(g[p, 0, j], -g[p, 1, j]) / gdd
-                lu[a, c] = S[a, c, l]
+                for l in range(la, lb):
+                    j = j0 + l
+                    gdd = g[pdd, 0, j]
+                    S[a, c, l] = complex(g[p, 0, j] / gdd, -g[p, 1, j] / gdd)
             for i in range(n_out):
                 p = pidx[0, 1 + n_in + i]
-                gyd = complex(g[p, 0, j], -g[p, 1, j])
-                PS[i, c, l] = gyd / gdd
-                gyy = g[pidx[1 + n_in + i, 1 + n_in + i], 0, j]
-                r = abs(gyd) ** 2 / (gdd * gyy)
-                coh[i, c, l] = 0.0 if r != r else min(max(r, 0.0), 1.0)
-        # S^-1: LU with partial pivoting (largest |re| + |im|, as LAPACK), column by column
-        for k in range(n_in):
-            piv = k
-            best = abs(lu[k, k].real) + abs(lu[k, k].imag)
-            for a in range(k + 1, n_in):
-                v = abs(lu[a, k].real) + abs(lu[a, k].imag)
-                if v > best:
-                    piv, best = a, v
-            if best == 0.0:
-                return 1
-            if piv != k:
+                q = pidx[1 + n_in + i, 1 + n_in + i]
+                for l in range(la, lb):
+                    j = j0 + l
+                    gdd = g[pdd, 0, j]
+                    re, im = g[p, 0, j], g[p, 1, j]
+                    PS[i, c, l] = complex(re / gdd, -im / gdd)
+                    r = (re * re + im * im) / (gdd * g[q, 0, j])
+                    coh[i, c, l] = 0.0 if r != r else min(max(r, 0.0), 1.0)
+        for l in range(la, lb):  # S^-1: LU with partial pivoting (largest |re| + |im|)
+            for a in range(n_in):
                 for b in range(n_in):
-                    lu[k, b], lu[piv, b] = lu[piv, b], lu[k, b]
-                for b in range(n_in):  # the same swap on the identity's rows (Sinv below)
-                    Sinv[k, b, l], Sinv[piv, b, l] = Sinv[piv, b, l], Sinv[k, b, l]
-            for a in range(k + 1, n_in):
-                lu[a, k] = lu[a, k] / lu[k, k]
-                for b in range(k + 1, n_in):
-                    lu[a, b] -= lu[a, k] * lu[k, b]
-        # Sinv holds the row-permuted identity (set by the caller, permuted above): solve
-        for b in range(n_in):
-            for a in range(n_in):  # forward, unit lower
-                x = Sinv[a, b, l]
-                for q in range(a):
-                    x -= lu[a, q] * Sinv[q, b, l]
-                Sinv[a, b, l] = x
-            for a in range(n_in - 1, -1, -1):  # back, upper
-                x = Sinv[a, b, l]
-                for q in range(a + 1, n_in):
-                    x -= lu[a, q] * Sinv[q, b, l]
-                Sinv[a, b, l] = x / lu[a, a]
-        for i in range(n_out):
-            for c in range(n_in):
-                h = 0j
+                    lu[a, b] = S[a, b, l]
+            for k in range(n_in):
+                piv = k
+                best = abs(lu[k, k].real) + abs(lu[k, k].imag)
+                for a in range(k + 1, n_in):
+                    v = abs(lu[a, k].real) + abs(lu[a, k].imag)
+                    if v > best:
+                        piv, best = a, v
+                if best == 0.0:
+                    return 1
+                if piv != k:  # whole rows, and the same rows of the identity in Sinv
+                    for b in range(n_in):
+                        lu[k, b], lu[piv, b] = lu[piv, b], lu[k, b]
+                        Sinv[k, b, l], Sinv[piv, b, l] = Sinv[piv, b, l], Sinv[k, b, l]
+                for a in range(k + 1, n_in):
+                    lu[a, k] = lu[a, k] / lu[k, k]
+                    for b in range(k + 1, n_in):
+                        lu[a, b] -= lu[a, k] * lu[k, b]
+            for b in range(n_in):  # L U X = P I: forward (unit lower), then back
                 for a in range(n_in):
-                    h += PS[i, a, l] * Sinv[a, c, l]
-                H[i, c, l] = h
+                    x = Sinv[a, b, l]
+                    for q in range(a):
+                        x -= lu[a, q] * Sinv[q, b, l]
+                    Sinv[a, b, l] = x
+                for a in range(n_in - 1, -1, -1):
+                    x = Sinv[a, b, l]
+                    for q in range(a + 1, n_in):
+                        x -= lu[a, q] * Sinv[q, b, l]
+                    Sinv[a, b, l] = x / lu[a, a]
+        for i in range(n_out):  # H = PS S^-1
             for c in range(n_in):
-                var[i, c, l] = 0.0
+                for l in range(la, lb):
+                    h = 0j
+                    for a in range(n_in):
+                        h += PS[i, a, l] * Sinv[a, c, l]
+                    H[i, c, l] = h
+        cross = tmp[0]
+        quad = tmp[1]
         for k in range(n_in):  # experiment exciting input k: its residual spectra
             g = acc[order[k], ib]
-            gdd = g[pdd, 0, j]
             for i in range(n_out):
                 yi = 1 + n_in + i
-                gyy = g[pidx[yi, yi], 0, j]
-                cross = 0.0
-                quad = 0.0
+                for l in range(la, lb):
+                    cross[l - la] = 0.0
+                    quad[l - la] = 0.0
                 for a in range(n_in):
                     p = pidx[1 + a, yi]
-                    h = H[i, a, l]
-                    cross += h.real * g[p, 0, j] - h.imag * g[p, 1, j]
-                    p = pidx[1 + a, 1 + a]
-                    quad += (h.real * h.real + h.imag * h.imag) * g[p, 0, j]
+                    q = pidx[1 + a, 1 + a]
+                    for l in range(la, lb):
+                        j = j0 + l
+                        h = H[i, a, l]
+                        cross[l - la] += h.real * g[p, 0, j] - h.imag * g[p, 1, j]
+                        quad[l - la] += (h.real * h.real + h.imag * h.imag) * g[q, 0, j]
                     for b in range(a + 1, n_in):
-                        hb = H[i, b, l]
-                        pr = h.real * hb.real + h.imag * hb.imag  # H_ia conj(H_ib)
-                        pi = h.imag * hb.real - h.real * hb.imag
                         p = pidx[1 + a, 1 + b]
-                        quad += 2.0 * (pr * g[p, 0, j] - pi * g[p, 1, j])
-                gvv = gyy - 2.0 * cross + quad
-                gvv = 0.0 if gvv < 0.0 else gvv
-                w = gvv / (gdd * n_eff)
-                for c in range(n_in):
-                    var[i, c, l] += w * abs(Sinv[k, c, l]) ** 2
+                        for l in range(la, lb):
+                            j = j0 + l
+                            h = H[i, a, l]
+                            hb = H[i, b, l]
+                            pr = h.real * hb.real + h.imag * hb.imag  # H_ia conj(H_ib)
+                            pi = h.imag * hb.real - h.real * hb.imag
+                            quad[l - la] += 2.0 * (pr * g[p, 0, j] - pi * g[p, 1, j])
+                q = pidx[yi, yi]
+                for l in range(la, lb):
+                    j = j0 + l
+                    gvv = g[q, 0, j] - 2.0 * cross[l - la] + quad[l - la]
+                    gvv = 0.0 if gvv < 0.0 else gvv
+                    w = gvv / (g[pdd, 0, j] * n_eff)
+                    for c in range(n_in):
+                        z = Sinv[k, c, l]
+                        var[i, c, l] += w * (z.real * z.real + z.imag * z.imag)
+        la = lb
     return 0
 
 
@@ -443,7 +465,8 @@ def _kernels(use_numba: bool) -> tuple[Callable, Callable, Callable, Callable]:
         _JIT["lines"] = compiled(
             _line_estimates,
             t.int64(t.float64[:, :, :, :, ::1], t.int64[:, ::1], idx, idx, t.float64, cplx3,
-                    cplx3, arr3, cplx3, arr3, cplx3, t.complex128[:, ::1], t.int64, t.int64),
+                    cplx3, arr3, cplx3, arr3, cplx3, t.complex128[:, ::1], t.float64[:, ::1],
+                    t.int64, t.int64),
             **fast,
         )
     return _JIT["window"], _JIT["products"], _JIT["flush"], _JIT["lines"]
@@ -703,7 +726,7 @@ class WelchAccumulator:
         Sinv = np.zeros((n_in, n_in, n_l), complex)
         Sinv[np.arange(n_in), np.arange(n_in)] = 1.0  # the identity, solved in place
         coh = np.empty((n_out, n_in, n_l))
-        var = np.empty((n_out, n_in, n_l))
+        var = np.zeros((n_out, n_in, n_l))
         order = np.ascontiguousarray(order, dtype=np.int64)
         lines = np.ascontiguousarray(lines, dtype=np.int64)
         threads = self._workers if _KERNEL_THREADS is None else _KERNEL_THREADS
@@ -713,8 +736,9 @@ class WelchAccumulator:
 
         def part(t: int, lo: int, hi: int) -> None:
             lu = np.empty((n_in, n_in), complex)
+            tmp = np.empty((2, PRODUCT_LINE_BLOCK))
             status[t] = self._line_kernel(self._acc, pidx, order, lines, float(n_eff), S, PS,
-                                          coh, H, var, Sinv, lu, lo, hi)
+                                          coh, H, var, Sinv, lu, tmp, lo, hi)
 
         _run([[(part, t, int(lo), int(hi))]
               for t, (lo, hi) in enumerate(zip(edges[:-1], edges[1:], strict=True))], threads)
