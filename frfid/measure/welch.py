@@ -174,16 +174,19 @@ def _window_segments(src, starts, win, tc, detrend, out, ch0, ref, spread, bad):
     for n in range(m):
         tcc += tc[n] * tc[n]
     for k in range(starts.shape[0]):
-        s = starts[k]
+        seg = src[starts[k] : starts[k] + m]  # (views indexed from 0: no wraparound test)
         if c == 1:  # one channel (d, or u and y of one joint): a plain strided copy
+            col = seg[:, 0]
+            row = out[ch0, k]
             for n in range(m):
-                out[ch0, k, n] = src[s + n, 0]
+                row[n] = col[n]
         else:  # rows of WINDOW_TILE samples: each tile's rows are read once, in L1
             for n0 in range(0, m, WINDOW_TILE):
-                n1 = min(m, n0 + WINDOW_TILE)
+                tile = seg[n0 : min(m, n0 + WINDOW_TILE)]
                 for j in range(c):
-                    for n in range(n0, n1):
-                        out[ch0 + j, k, n] = src[s + n, j]
+                    row = out[ch0 + j, k, n0:]
+                    for n in range(tile.shape[0]):
+                        row[n] = tile[n, j]
         for j in range(c):
             row = out[ch0 + j, k]
             nan, s0, s1, dev = _row_sums(row, tc, ref[ch0 + j])
