@@ -401,10 +401,12 @@ def _step(R, h, model, env_mode, active, last, nx):
     if R[R_RS + RS_VALID] == 0.0 or touching != active:
         if R[R_CACHED] != 0.0:
             # the state part of the last step's end, kept in k1 and the record (same state)
-            F = _torque_part(R, ox, o1, env_mode, touching, R[R_RS + RS_Y], R[R_RS + RS_YDOT],
-                             R[R_DJQD], R[R_SINV], nx, True)
+            y, ydot, djqd, s_inv = R[R_RS + RS_Y], R[R_RS + RS_YDOT], R[R_DJQD], R[R_SINV]
         else:
-            F = _rates(R, ox, o1, model, env_mode, touching, nx)[0]
+            y, ydot, djqd, s_inv = _state_part(R, ox, o1, model, nx)
+        # one torque part for both (_rates is the state part and then this): one inlined
+        # copy less per state order to compile, the same operations
+        F = _torque_part(R, ox, o1, env_mode, touching, y, ydot, djqd, s_inv, nx, True)
     else:
         F = R[R_RS + RS_FORCE]
     R[R_CACHED] = 0.0  # the stages overwrite the scratch
@@ -415,18 +417,19 @@ def _step(R, h, model, env_mode, active, last, nx):
         R[ot + at] = R[ox + at] + 0.75 * h * R[o2 + at]
     _rates(R, ot, o3, model, env_mode, touching, nx)
     _energy_balance(R, h, nx)
+    # the end evaluation (one state part and one torque part for both cases: fewer
+    # inlined copies to compile, the same operations); with ``last`` the torques change
+    # after this step: its end derivative is not needed, only the end force, height and
+    # rate, and the state part stays for the next step
+    y_end, ydot_end, djqd, s_inv = _state_part(R, ox, o1, model, nx)
+    F_end = _torque_part(R, ox, o1, env_mode, touching, y_end, ydot_end, djqd, s_inv, nx,
+                         not last)
     if last:
-        # the torques change after this step: its end derivative is not needed, only the
-        # end force, height and rate; the state part stays for the next step
-        y_end, ydot_end, djqd, s_inv = _state_part(R, ox, o1, model, nx)
-        F_end = _torque_part(R, ox, o1, env_mode, touching, y_end, ydot_end, djqd, s_inv, nx,
-                             False)
         R[R_DJQD] = djqd
         R[R_SINV] = s_inv
         R[R_CACHED] = 1.0
         R[R_RS + RS_VALID] = 0.0
     else:
-        F_end, y_end, ydot_end = _rates(R, ox, o1, model, env_mode, touching, nx)
         R[R_RS + RS_VALID] = 1.0
     R[R_RS + RS_FORCE] = F_end
     R[R_RS + RS_Y] = y_end
