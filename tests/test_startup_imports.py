@@ -78,10 +78,15 @@ def test_help_loads_no_numerics(tmp_path: Path) -> None:
 def test_measure_command_import_set(tmp_path: Path, robot: str) -> None:
     code = ("from frfid_cli.app import main\n"
             "try:\n    main()\nexcept SystemExit as e:\n    assert not e.code, e.code\n")
-    mods = _modules_after(code, tmp_path / "m.json", "measure", "--robot", robot,
-                          "--fs", "1000", "--duration", "4", "--out",
-                          str(tmp_path / "s.h5"), "--json")
+    args = ("measure", "--robot", robot, "--fs", "1000", "--duration", "4", "--out",
+            str(tmp_path / "s.h5"), "--json", "--force")
+    _modules_after(code, tmp_path / "m.json", *args)  # a first run compiles (a fresh cache)
+    mods = _modules_after(code, tmp_path / "m.json", *args)  # the kernels from the cache
     assert (tmp_path / "s.h5").is_file()
     assert not _tops(mods) & NOT_ON_MEASURE_PATH
     assert _scipy_subpackages(mods) <= MEASURE_SCIPY, sorted(
         _scipy_subpackages(mods) - MEASURE_SCIPY)
+    # every kernel on the path allocates nothing (compiled _nrt=False): loading them from
+    # the cache imports no numba array-allocation module (a kernel that allocates brings
+    # numba.np.arrayobj, charseq and unicode back: ~0.15 s of CPU, and the NRT start-up)
+    assert "numba" in _tops(mods) and "numba.np.arrayobj" not in mods
