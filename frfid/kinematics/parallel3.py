@@ -21,6 +21,8 @@ stretched or folded).
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from frfid.errors import FrfidError
@@ -40,6 +42,7 @@ __all__ = [
     "height_scalar",
     "inverse",
     "inverse_scalar",
+    "inverse_trig",
     "jacobian",
     "jacobian_determinant",
     "jacobian_scalar",
@@ -230,6 +233,31 @@ def inverse_scalar(x, y, phi, l1, l2, x0, y0, elbow):  # noqa: ANN001, ANN201
     ok = np.abs(c) <= 1.0 + ACOS_SLACK  # also False for NaN
     d = elbow * np.arccos(np.minimum(1.0, np.maximum(-1.0, c)))
     t2 = np.arctan2(v, u) + np.arctan2(l2 * np.sin(d), l1 + l2 * np.cos(d))
+    return phi, t2, t2 - d, ok
+
+
+def inverse_trig(x, y, phi, l1, l2, x0, y0, elbow):  # noqa: ANN001, ANN201
+    """:func:`inverse_scalar` of one pose (floats: m, m, rad) for the simulator's loop:
+    sin d and cos d from the clamped cosine and t2 as one angle (one atan2 and no sin/cos
+    where inverse_scalar has two and two). The same angles to round-off, t2 (and t3)
+    possibly 2 pi apart: returns (t1, t2, t3, ok), rad, not wrapped.
+
+    Examples
+    --------
+    >>> t1, t2, t3, ok = inverse_trig(0.35, 0.15, 0.0, 0.2, 0.2, 0.15, 0.0, 1)
+    >>> bool(ok), [float(round(v, 12)) for v in forward_scalar(t1, t2, t3, 0.2, 0.2, 0.15, 0.0)]
+    (True, [0.35, 0.15, 0.0])
+    """
+    u = x - x0
+    v = y - y0
+    c = (u * u + v * v - l1 * l1 - l2 * l2) / (2.0 * l1 * l2)
+    ok = abs(c) <= 1.0 + ACOS_SLACK  # also False for NaN
+    cc = min(1.0, max(-1.0, c))
+    d = elbow * math.acos(cc)
+    a = l1 + l2 * cc
+    b = l2 * elbow * math.sqrt((1.0 - cc) * (1.0 + cc))
+    # atan2(v, u) + atan2(b, a): the angle with (sin, cos) along (v a + u b, u a - v b)
+    t2 = math.atan2(v * a + u * b, u * a - v * b)
     return phi, t2, t2 - d, ok
 
 

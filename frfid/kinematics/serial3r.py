@@ -43,6 +43,7 @@ __all__ = [
     "height_scalar",
     "inverse",
     "inverse_scalar",
+    "inverse_trig",
     "jacobian",
     "jacobian_determinant",
     "jacobian_scalar",
@@ -284,6 +285,33 @@ def inverse_scalar(x, y, phi, l1, l2, l3, x0, y0, elbow):  # noqa: ANN001, ANN20
     ok = np.abs(c2) <= 1.0 + ACOS_SLACK  # also False for NaN
     t2 = elbow * np.arccos(np.minimum(1.0, np.maximum(-1.0, c2)))
     t1 = np.arctan2(xw, yw) - np.arctan2(l2 * np.sin(t2), l1 + l2 * np.cos(t2))
+    return t1, t2, phi - t1 - t2, ok
+
+
+def inverse_trig(x, y, sphi, cphi, phi, l1, l2, l3, x0, y0, elbow):  # noqa: ANN001, ANN201
+    """:func:`inverse_scalar` of one pose (floats: m, m, rad) with sin(phi), cos(phi)
+    given, for the simulator's loop: sin t2 and cos t2 from the clamped cosine (t2 =
+    elbow acos c: cos t2 = c, sin t2 = elbow sqrt((1 - c)(1 + c))) and t1 as one angle,
+    atan2 of the wrist direction rotated by the elbow's (one atan2 and no sin/cos where
+    inverse_scalar has two and two). The same angles to round-off, t1 (and t3) possibly
+    2 pi apart: returns (t1, t2, t3, ok), rad, not wrapped.
+
+    Examples
+    --------
+    >>> t1, t2, t3, ok = inverse_trig(0.35, 0.15, 0.0, 1.0, 0.0, 0.3, 0.25, 0.1, 0.0, 0.0, 1)
+    >>> bool(ok), [float(round(v, 12)) for v in forward_scalar(t1, t2, t3, 0.3, 0.25, 0.1)]
+    (True, [0.35, 0.15, 0.0])
+    """
+    xw = x - x0 - l3 * sphi
+    yw = y - y0 - l3 * cphi
+    c2 = (xw * xw + yw * yw - l1 * l1 - l2 * l2) / (2.0 * l1 * l2)
+    ok = abs(c2) <= 1.0 + ACOS_SLACK  # also False for NaN
+    c = min(1.0, max(-1.0, c2))
+    t2 = elbow * math.acos(c)
+    a = l1 + l2 * c
+    b = l2 * elbow * math.sqrt((1.0 - c) * (1.0 + c))
+    # atan2(xw, yw) - atan2(b, a): the angle with (sin, cos) along (xw a - yw b, yw a + xw b)
+    t1 = math.atan2(xw * a - yw * b, yw * a + xw * b)
     return t1, t2, phi - t1 - t2, ok
 
 

@@ -124,7 +124,7 @@ from frfid.simulate.plant import (
     PlantArrays,
     companion_form,
     contact_height_cached,
-    inverse_scalar,
+    inverse_cached,
     plant_arrays,
     pose_cached,
     rest_state,
@@ -364,10 +364,10 @@ class Scratch(NamedTuple):
         The loop's 3-vectors (rows ``V_*``): encoder angles, J_c, torques, velocities.
     m2s, s2m : ndarray, shape (2, M2S_SIZE) and (2, S2M_SIZE)
         The packets at the communication points: row 0 sent, row 1 received.
-    trig : ndarray, shape (4, 3, 3)
+    trig : ndarray, shape (5, 3, 3)
         The sin/cos reference caches (:func:`frfid.simulate.plant.pose_cached`) of the
-        kinematics of the measured angles (master, slave) and of the recorded true
-        angles (master, slave).
+        kinematics of the measured angles (master, slave), of the recorded true angles
+        (master, slave) and of the slave's inverse kinematics (the received phi).
     """
 
     robots: np.ndarray
@@ -379,7 +379,7 @@ class Scratch(NamedTuple):
 
 def _scratch(nx_master: int, nx_slave: int) -> Scratch:
     return Scratch(np.zeros((2, record_size(max(nx_master, nx_slave)))), np.zeros((V_SIZE, 3)),
-                   np.zeros((2, M2S_SIZE)), np.zeros((2, S2M_SIZE)), np.zeros((4, 3, 3)))
+                   np.zeros((2, M2S_SIZE)), np.zeros((2, S2M_SIZE)), np.zeros((5, 3, 3)))
 
 
 class Outputs(NamedTuple):
@@ -600,11 +600,12 @@ def _wave_slave(u_rx, f_s, y_rx, wave, energy, dt):
 
 
 @maybe_jit(inline=True, contract=True)
-def _slave_set_point(model, p, elbow, m2s, st):
+def _slave_set_point(model, p, elbow, m2s, st, trig):
     """Slave joint set point from the received master pose (slave IK of kinematics
-    ``model``, parameters ``p``, the branch nearest the previous set point) into
-    st[ST_QREF:]; False when unreachable."""
-    r0, r1, r2, ok = inverse_scalar(model, p, elbow, m2s[M2S_X], m2s[M2S_Y], m2s[M2S_PHI])
+    ``model``, parameters ``p``, sin/cos cache ``trig``, the branch nearest the previous
+    set point) into st[ST_QREF:]; False when unreachable."""
+    r0, r1, r2, ok = inverse_cached(model, p, elbow, m2s[M2S_X], m2s[M2S_Y], m2s[M2S_PHI],
+                                    trig)
     if not ok:
         return False
     st[ST_QREF] = _shift_near(r0, st[ST_QREF])
@@ -722,7 +723,7 @@ def _kernel(k_start, k_stop, epoch, settings, master, slave, ctrl, signals, stat
     nxm = xm.shape[1]
     nxs = xs.shape[1]
     trig = scratch.trig
-    trig_qm, trig_qs, trig_xm, trig_xs = trig[0], trig[1], trig[2], trig[3]
+    trig_qm, trig_qs, trig_xm, trig_xs, trig_ik = trig[0], trig[1], trig[2], trig[3], trig[4]
     qm, qs, zero3, jcm, jcs = vec[V_QM], vec[V_QS], vec[V_ZERO], vec[V_JCM], vec[V_JCS]
     tau_o, tau_m, tau_s, tau_p = vec[V_TAU_O], vec[V_TAU_M], vec[V_TAU_S], vec[V_TAU_P]
     e_s, u_m, vm, vs = vec[V_E_S], vec[V_U_M], vec[V_VM], vec[V_VS]
@@ -797,7 +798,7 @@ def _kernel(k_start, k_stop, epoch, settings, master, slave, ctrl, signals, stat
             t = _filter_step(fb, fa, fz, F_IMC + i, qm[i]) + tau_fb[i]
             tau_m[i] = min(max(t, -msat[i]), msat[i])
         # 5. slave controller (the master's pose and force as received)
-        if not _slave_set_point(smodel, sp, selbow, m2s_recv, st):
+        if not _slave_set_point(smodel, sp, selbow, m2s_recv, st, trig_ik):
             _records_to_state(rec_m, rec_s, rsm, rss, diag)
             return UNREACHABLE, k, 0.0
         for i in range(3):

@@ -53,6 +53,7 @@ __all__ = [
     "companion_form",
     "contact_height",
     "contact_height_cached",
+    "inverse_cached",
     "inverse_scalar",
     "joint_state_space",
     "plant_arrays",
@@ -283,6 +284,8 @@ _parallel_fk = maybe_jit(_parallel3.forward_scalar, inline=True)
 _parallel_ik = maybe_jit(_parallel3.inverse_scalar, inline=True)
 _parallel_height = maybe_jit(_parallel3.height_scalar, inline=True)
 _parallel_fk_trig = maybe_jit(_parallel3.forward_trig, inline=True)
+_serial_ik_trig = maybe_jit(_serial3r.inverse_trig, inline=True, contract=True)
+_parallel_ik_trig = maybe_jit(_parallel3.inverse_trig, inline=True, contract=True)
 _friction_torque = maybe_jit(friction_torque, inline=True)
 
 
@@ -300,6 +303,19 @@ def inverse_scalar(model: int, p: np.ndarray, elbow: int, x: float, y: float, ph
     if model == KIN_SERIAL3R:
         return _serial_ik(x, y, phi, p[0], p[1], p[2], p[3], p[4], elbow)
     return _parallel_ik(x, y, phi, p[0], p[1], p[2], p[3], elbow)
+
+
+@maybe_jit(inline=True, contract=True)
+def inverse_cached(model: int, p: np.ndarray, elbow: int, x: float, y: float, phi: float,
+                   trig: np.ndarray):
+    """:func:`inverse_scalar` for the simulator's loop (the kinematics' ``inverse_trig``:
+    one atan2, no sin/cos of the elbow; sin/cos of phi from the reference cache ``trig``
+    (3, 3), column 0): (t1, t2, t3 rad, ok), the same angles to round-off, possibly 2 pi
+    apart (the engine takes the branch nearest its previous set point)."""
+    if model == KIN_SERIAL3R:
+        sphi, cphi = _sincos(phi, trig, 0)
+        return _serial_ik_trig(x, y, sphi, cphi, phi, p[0], p[1], p[2], p[3], p[4], elbow)
+    return _parallel_ik_trig(x, y, phi, p[0], p[1], p[2], p[3], elbow)
 
 
 @maybe_jit(inline=True)
