@@ -6,6 +6,8 @@ do not depend on it.
 * The channel's packet histories are rings for the ideal link and for delays with jitter
   and loss: the run equals one with every packet kept (the engine before), bit for bit;
   the ring is larger than the longest lag of the schedules.
+* The outputs share one allocation, each field its own writable region; the result's t,
+  desired pose and force are copies of the shared trajectory.
 """
 
 from __future__ import annotations
@@ -73,3 +75,24 @@ def test_ring_histories_give_the_full_histories_numbers(monkeypatch, channel):
     full = run_scenario(sc, MASTER, SLAVE, MODELS, "holonomic", duration_s=SECONDS)
     _equal(ring, full)
     assert ring.diagnostics["channel_energy_j"] == full.diagnostics["channel_energy_j"]
+
+
+def test_result_arrays_are_the_runs_own():
+    """The outputs share one allocation (engine._outputs): each field is its own region,
+    writable, and writing into a result changes neither the cached trajectory nor the
+    next run (the copies of t, the desired pose and force are copies)."""
+    a = run_scenario(REPORT, MASTER, SLAVE, MODELS, "impedance", duration_s=0.5)
+    fields = [*FIELDS, "t", "pose_desired", "force_desired"]
+    arrays = [getattr(a, f) for f in fields]
+    for i, x in enumerate(arrays):
+        assert x.flags.writeable and x.flags.c_contiguous and x.shape[0] == a.t.size
+        for y in arrays[i + 1:]:
+            assert not np.shares_memory(x, y)
+    t, pose, force = a.t.copy(), a.pose_desired.copy(), a.force_desired.copy()
+    a.t[:] = -1.0
+    a.pose_desired[:] = -1.0
+    a.force_desired[:] = -1.0
+    b = run_scenario(REPORT, MASTER, SLAVE, MODELS, "impedance", duration_s=0.5)
+    np.testing.assert_array_equal(b.t, t)
+    np.testing.assert_array_equal(b.pose_desired, pose)
+    np.testing.assert_array_equal(b.force_desired, force)

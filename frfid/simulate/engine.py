@@ -1033,6 +1033,7 @@ class _Run:
     pose_desired: np.ndarray
     events: dict
     kin_master: Any
+    result_arrays: tuple = ()
 
 
 def _check_options(environment: str, rate_hz: float) -> None:
@@ -1093,9 +1094,28 @@ def _initial_state(pm: PlantArrays, ps: PlantArrays, q0_master: np.ndarray,
     )
 
 
-def _outputs(n: int) -> Outputs:
-    return Outputs(*(np.zeros((n, 3)) for _ in range(4)), np.zeros(n), np.zeros(n),
-                   *(np.zeros((n, 3)) for _ in range(3)), np.zeros(n, np.int8))
+# columns of the run's output block (_outputs): the kernel's float outputs, then the
+# result's copies of t (1), the desired pose (3) and force (1)
+_OUT_COLUMNS = (3, 3, 3, 3, 1, 1, 3, 3, 3)
+_RESULT_COLUMNS = (1, 3, 1)
+
+
+def _outputs(n: int) -> tuple[Outputs, tuple[np.ndarray, ...]]:
+    """The kernel's outputs (zeros) and the views the result copies t, the desired pose
+    and force into (:func:`run_scenario`), all in ONE allocation of ~10 MB for the report
+    run: numpy asks the kernel for huge pages for an allocation that large (madvise, 4 MiB
+    and up), so the run's first touch of its outputs faults 2 MB pages instead of 4 KB
+    ones (~2.5x less time here: ~3 us a 4 KB fault on this VM); separate arrays are each
+    below numpy's threshold. A field keeps the whole block alive."""
+    block = np.zeros(n * sum(_OUT_COLUMNS + _RESULT_COLUMNS))
+    views = []
+    at = 0
+    for w in _OUT_COLUMNS + _RESULT_COLUMNS:
+        v = block[at * n:(at + w) * n]
+        views.append(v.reshape(n, w) if w > 1 else v)
+        at += w
+    k = len(_OUT_COLUMNS)
+    return Outputs(*views[:k], np.zeros(n, np.int8)), tuple(views[k:])
 
 
 def _channel_arrays(params: ChannelParams, n: int, rate_hz: float,
@@ -1162,6 +1182,7 @@ def _prepare_run(scenario: Scenario, master: Robot, slave: Robot, models: Models
     pm = _plant_arrays_cached(master, models.master_fit, plant)
     ps = _plant_arrays_cached(slave, models.slave_fit, plant)
     noise_m, noise_s = _sensor_noise(seed, n, pm.noise_std, ps.noise_std)
+    out, result_arrays = _outputs(n)
     return _Run(
         settings=_environment_settings(scenario, environment, dt),
         master=pm,
@@ -1171,7 +1192,8 @@ def _prepare_run(scenario: Scenario, master: Robot, slave: Robot, models: Models
                         noise_slave=noise_s,
                         force_on=_operator_force_gate(traj.t, traj.force, traj.events)[:n]),
         state=_initial_state(pm, ps, q_op[0], qs0, kin_m, kin_s),
-        out=_outputs(n),
+        out=out,
+        result_arrays=result_arrays,
         channel=_channel_arrays(scenario.channel, n, rate_hz, kin_m.forward(q_op[0])),
         channel_params=scenario.channel,
         t=traj.t[:n],
@@ -1339,9 +1361,13 @@ def run_scenario(
     numba = bool(use_numba and hasattr(_kernel, "py_func"))
     diagnostics = _diagnostics(run, plant, models, rate_hz, seed, numba, compile_s, wall)
     t_end = run.t[-1]
+    t, pose_desired, force_desired = run.result_arrays  # copies (the cached arrays are shared)
+    t[:] = run.t
+    pose_desired[:] = run.pose_desired
+    force_desired[:] = run.signals.force_desired
     return SimResult(
-        environment=environment, t=run.t.copy(), **run.out._asdict(),
-        pose_desired=run.pose_desired.copy(), force_desired=run.signals.force_desired.copy(),
+        environment=environment, t=t, **run.out._asdict(),
+        pose_desired=pose_desired, force_desired=force_desired,
         diagnostics=diagnostics,
         events={k_: [v for v in vals if v <= t_end] for k_, vals in run.events.items()},
     )
