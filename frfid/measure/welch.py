@@ -153,12 +153,14 @@ def _run(tasks: list[list[tuple]], threads: int) -> None:
 # --------------------------------------------------------------------------- kernels
 
 
-def _window_segments(src, starts, win, tc, detrend, out, ch0, ref, spread, bad):  # pragma: no cover
+def _window_segments(src, starts, win, tc, detrend, out, ch0, k0, ref, spread,
+                     bad):  # pragma: no cover
     """Detrend and window segments of ``src`` into ``out``; check each channel's samples.
 
     src (L, c) float64 (samples x channels, any strides); starts (K,) int64 segment starts;
     win, tc (M,) window and centred time ``n - (M - 1) / 2``; detrend 0 none, 1 mean,
-    2 least-squares line; out (C, K, M): channel ``ch0 + j`` of segment k gets the result.
+    2 least-squares line; out (C, >= k0 + K, M): channel ``ch0 + j`` of segment k gets the
+    result at ``out[ch0 + j, k0 + k]``.
     ref, spread, bad (C,): each channel's reference sample (its first), the running sum of
     ``|v - ref|`` (zero while every sample equals the first: a constant channel) and the
     running sum of ``v - v`` (NaN once a sample is NaN or infinite), for the input checks
@@ -177,18 +179,18 @@ def _window_segments(src, starts, win, tc, detrend, out, ch0, ref, spread, bad):
         seg = src[starts[k] : starts[k] + m]  # (views indexed from 0: no wraparound test)
         if c == 1:  # one channel (d, or u and y of one joint): a plain strided copy
             col = seg[:, 0]
-            row = out[ch0, k]
+            row = out[ch0, k0 + k]
             for n in range(m):
                 row[n] = col[n]
         else:  # rows of WINDOW_TILE samples: each tile's rows are read once, in L1
             for n0 in range(0, m, WINDOW_TILE):
                 tile = seg[n0 : min(m, n0 + WINDOW_TILE)]
                 for j in range(c):
-                    row = out[ch0 + j, k, n0:]
+                    row = out[ch0 + j, k0 + k, n0:]
                     for n in range(tile.shape[0]):
                         row[n] = tile[n, j]
         for j in range(c):
-            row = out[ch0 + j, k]
+            row = out[ch0 + j, k0 + k]
             nan, s0, s1, dev = _row_sums(row, tc, ref[ch0 + j])
             bad[ch0 + j] += nan
             spread[ch0 + j] += dev
@@ -457,7 +459,7 @@ def _kernels(use_numba: bool) -> tuple[Callable, Callable, Callable, Callable]:
                 fastmath={"contract", "reassoc"})(_row_sums)
         _JIT["window"] = compiled(
             _window_segments,
-            t.void(src, idx, vec, vec, t.int64, arr3, t.int64, vec, vec, vec),
+            t.void(src, idx, vec, vec, t.int64, arr3, t.int64, t.int64, vec, vec, vec),
             **fast,
         )
         _JIT["products"] = compiled(
@@ -643,22 +645,30 @@ class WelchAccumulator:
 
     def _batch_products(self, blocks: list[np.ndarray], e: int, starts: np.ndarray) -> None:
         """Window, transform and accumulate one batch of experiment ``e``'s segments. With
-        :func:`fft_workers` threads and no other accumulator working, the window blocks
-        (disjoint channels) and the line blocks of the products (disjoint parts of the
-        accumulator) are shared among the threads: the same operations on each element in
-        the same order, so the same bits with any number of threads."""
+        :func:`fft_workers` threads and no other accumulator working, the segments of the
+        window step (each thread checking into its own sums, added up after) and the line
+        blocks of the products (disjoint parts of the accumulator) are shared among the
+        threads: the same operations on each element in the same order, so the same bits
+        with any number of threads."""
         threads = self._workers if _KERNEL_THREADS is None else _KERNEL_THREADS
         threads = threads if _FEEDS.active == 1 else 1
         buf = self._buffer(starts.size)
-        tasks: list[list[tuple]] = [[] for _ in range(threads)]
-        ch = 0
-        for b in blocks:  # the channel blocks in one task per thread, by channel count
-            src = b[e]
-            tasks[min(threads - 1, ch * threads // self.n_channels)].append(
-                (self._window_kernel, src, starts, self.window, self._tc, self._detrend, buf,
-                 ch, self._ref[e], self._spread[e], self._bad[e]))
-            ch += src.shape[1]
+        cuts = np.linspace(0, starts.size, min(threads, starts.size) + 1).round().astype(int)
+        checks = np.zeros((cuts.size - 2, 2, self.n_channels))  # threads 1.. : their sums
+        tasks = []
+        for t, (k0, k1) in enumerate(zip(cuts[:-1], cuts[1:], strict=True)):
+            spread, bad = (self._spread[e], self._bad[e]) if t == 0 else checks[t - 1]
+            task, ch = [], 0
+            for b in blocks:
+                src = b[e]
+                task.append((self._window_kernel, src, starts[k0:k1], self.window, self._tc,
+                             self._detrend, buf, ch, int(k0), self._ref[e], spread, bad))
+                ch += src.shape[1]
+            tasks.append(task)
         _run(tasks, threads)
+        if checks.size:
+            self._spread[e] += checks[:, 0].sum(axis=0)
+            self._bad[e] += checks[:, 1].sum(axis=0)
         X = sp_fft.rfft(buf, axis=-1, workers=self._workers, overwrite_x=True)
         Xf = X.view(np.float64)
         edges = np.linspace(0, self._n_blocks, threads + 1).round().astype(int)
