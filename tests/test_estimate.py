@@ -449,3 +449,22 @@ def test_line_estimates_equal_the_numpy_formulas():
         acc.compiled = compiled
         with pytest.raises(FrfidError, match="singular"):
             frf_from_accumulator(acc, 100.0, 3, order, settings=settings)
+
+
+def test_a_reused_accumulator_block_starts_from_zero():
+    """The sums' block of a collected accumulator is reused by the next one of its size
+    (no fresh pages): zeroed, so an estimate after another equals the estimate alone."""
+    import gc
+
+    from frfid.measure import welch
+
+    d, u, y = _estimator_record(2)
+    settings = SpectralSettings(nperseg=512)
+    alone = estimate_frf(d, u, y, 100.0, settings=settings)
+    gc.collect()
+    spare = welch._SPARE["block"]
+    assert spare is not None  # the estimate's accumulator gave its block back
+    estimate_frf(d[::-1], u[::-1], y[::-1] * 3.0, 100.0, settings=settings, excited=[1, 0])
+    again = estimate_frf(d, u, y, 100.0, settings=settings)
+    for name in ("H", "S", "PS", "coherence", "H_std"):
+        assert np.array_equal(getattr(again, name), getattr(alone, name)), name

@@ -37,6 +37,7 @@ from __future__ import annotations
 
 import os
 import threading
+import weakref
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from functools import cache, lru_cache
@@ -477,6 +478,41 @@ def _kernels(use_numba: bool) -> tuple[Callable, Callable, Callable, Callable]:
     return _JIT["window"], _JIT["products"], _JIT["flush"], _JIT["lines"]
 
 
+# the sums' block and the rfft input buffer of the last accumulator collected, kept for
+# the next one: blocks of tens of MB, freshly mapped from the system, cost their page
+# faults (several times a memset) on every estimate (glibc maps blocks above 32 MB anew)
+_SPARE: dict[str, np.ndarray | None] = {"block": None, "buffer": None}
+_SPARE_LOCK = threading.Lock()
+
+
+def _reused(kind: str, size: int) -> np.ndarray | None:
+    """The spare float64 block of ``kind`` if it has ``size`` elements (taken), else None."""
+    with _SPARE_LOCK:
+        block = _SPARE[kind]
+        if block is None or block.size != size:
+            return None
+        _SPARE[kind] = None
+        return block
+
+
+def _zeroed_sums(shape: tuple[int, ...]) -> np.ndarray:
+    """A zeroed float64 array for an accumulator's sums (the spare block, zeroed in
+    place, if it has the size)."""
+    block = _reused("block", int(np.prod(shape)))
+    if block is None:
+        return np.zeros(shape)
+    block.fill(0.0)
+    return block.reshape(shape)
+
+
+def _give_back(blocks: dict[str, np.ndarray | None]) -> None:
+    """Keep a collected accumulator's blocks for the next accumulator (one of each)."""
+    with _SPARE_LOCK:
+        for kind, block in blocks.items():
+            if block is not None:
+                _SPARE[kind] = block
+
+
 class WelchAccumulator:
     """Welch sums of ``X X^H`` over segments, fed chunk by chunk.
 
@@ -548,10 +584,12 @@ class WelchAccumulator:
         self._pb = np.ascontiguousarray(pb, dtype=np.int64)
         self._n_blocks = -(-self.n_f // PRODUCT_LINE_BLOCK)
         # the sums, per experiment in blocks of lines: (n_exp, n_blocks, P, 2, block)
-        self._acc = np.zeros((self.n_exp, self._n_blocks, pa.size, 2, PRODUCT_LINE_BLOCK))
+        self._acc = _zeroed_sums((self.n_exp, self._n_blocks, pa.size, 2, PRODUCT_LINE_BLOCK))
         self._batch = segment_batch(self.n_channels, m)
         self._workers = fft_workers()
         self._flat: np.ndarray | None = None  # the rfft input buffer (see _buffer)
+        self._blocks = {"block": self._acc, "buffer": None}  # given back when collected
+        weakref.finalize(self, _give_back, self._blocks)
         self._xp: np.ndarray | None = None  # the products' scratch planes (see _planes)
 
     def feed(self, blocks: list[np.ndarray]) -> None:
@@ -613,6 +651,7 @@ class WelchAccumulator:
         out.__dict__.update(first.__dict__)
         out.n_exp = sum(a.n_exp for a in accs)
         out._flat = out._xp = None  # its own buffers, not the first one's
+        out._blocks = {}
         for name in ("_acc", "_ref", "_spread", "_bad", "_carry"):
             setattr(out, name, np.concatenate([getattr(a, name) for a in accs], axis=0))
         return out
@@ -701,7 +740,9 @@ class WelchAccumulator:
         it to the system)."""
         size = self.n_channels * self._batch * self.nperseg
         if self._flat is None or self._flat.size != size:
-            self._flat = np.empty(size)
+            self._flat = _reused("buffer", size)
+            self._flat = np.empty(size) if self._flat is None else self._flat
+            self._blocks["buffer"] = self._flat
         return self._flat[: self.n_channels * n_seg * self.nperseg].reshape(
             self.n_channels, n_seg, self.nperseg)
 
