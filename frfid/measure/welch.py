@@ -321,7 +321,7 @@ def _line_estimates(acc, pidx, order, lines, n_eff, S, PS, coh, H, var, Sinv, lu
     formulas of :func:`frfid.measure.estimate.welch_from_spectra`, per line. A run of
     consecutive lines in one block of sums is done together, each step in a loop over the
     run (the block's sums are read row by row, contiguously). lu (n_in, n_in) complex128
-    and tmp (2, PRODUCT_LINE_BLOCK) float64 are scratch (one per thread: nothing
+    and tmp (3, PRODUCT_LINE_BLOCK) float64 are scratch (one per thread: nothing
     allocated).
     Returns 0, or 1 if S is singular on a line (an exact zero pivot, as LAPACK's).
     """
@@ -337,24 +337,26 @@ def _line_estimates(acc, pidx, order, lines, n_eff, S, PS, coh, H, var, Sinv, lu
         while lb < l1 and lines[lb] < f0 + block and lines[lb] == lines[lb - 1] + 1:
             lb += 1
         j0 = lines[la] - f0 - la
+        nl = lb - la
+        jl = j0 + la  # the run's first line in the block (views indexed from 0 below)
         for c in range(n_in):  # column c: experiment order[c]
             g = acc[order[c], ib]
+            gdd = g[pdd, 0, jl : jl + nl]
             for a in range(n_in):
                 p = pidx[0, 1 + a]
-                for l in range(la, lb):
-                    j = j0 + l
-                    gdd = g[pdd, 0, j]
-                    S[a, c, l] = complex(g[p, 0, j] / gdd, -g[p, 1, j] / gdd)
+                gr, gi, out = g[p, 0, jl : jl + nl], g[p, 1, jl : jl + nl], S[a, c, la:lb]
+                for n in range(nl):
+                    out[n] = complex(gr[n] / gdd[n], -gi[n] / gdd[n])
             for i in range(n_out):
                 p = pidx[0, 1 + n_in + i]
                 q = pidx[1 + n_in + i, 1 + n_in + i]
-                for l in range(la, lb):
-                    j = j0 + l
-                    gdd = g[pdd, 0, j]
-                    re, im = g[p, 0, j], g[p, 1, j]
-                    PS[i, c, l] = complex(re / gdd, -im / gdd)
-                    r = (re * re + im * im) / (gdd * g[q, 0, j])
-                    coh[i, c, l] = 0.0 if r != r else min(max(r, 0.0), 1.0)
+                gr, gi, gyy = g[p, 0, jl : jl + nl], g[p, 1, jl : jl + nl], g[q, 0, jl : jl + nl]
+                out, ch = PS[i, c, la:lb], coh[i, c, la:lb]
+                for n in range(nl):
+                    re, im = gr[n], gi[n]
+                    out[n] = complex(re / gdd[n], -im / gdd[n])
+                    r = (re * re + im * im) / (gdd[n] * gyy[n])
+                    ch[n] = 0.0 if r != r else min(max(r, 0.0), 1.0)
         for l in range(la, lb):  # S^-1: LU with partial pivoting (largest |re| + |im|)
             for a in range(n_in):
                 for b in range(n_in):
@@ -394,41 +396,44 @@ def _line_estimates(acc, pidx, order, lines, n_eff, S, PS, coh, H, var, Sinv, lu
                     for a in range(n_in):
                         h += PS[i, a, l] * Sinv[a, c, l]
                     H[i, c, l] = h
-        cross = tmp[0]
-        quad = tmp[1]
+        cross, quad, w = tmp[0], tmp[1], tmp[2]
         for k in range(n_in):  # experiment exciting input k: its residual spectra
             g = acc[order[k], ib]
+            gdd = g[pdd, 0, jl : jl + nl]
             for i in range(n_out):
                 yi = 1 + n_in + i
-                for l in range(la, lb):
-                    cross[l - la] = 0.0
-                    quad[l - la] = 0.0
+                for n in range(nl):
+                    cross[n] = 0.0
+                    quad[n] = 0.0
                 for a in range(n_in):
                     p = pidx[1 + a, yi]
-                    q = pidx[1 + a, 1 + a]
-                    for l in range(la, lb):
-                        j = j0 + l
-                        h = H[i, a, l]
-                        cross[l - la] += h.real * g[p, 0, j] - h.imag * g[p, 1, j]
-                        quad[l - la] += (h.real * h.real + h.imag * h.imag) * g[q, 0, j]
+                    ha = H[i, a, la:lb]
+                    gr, gi = g[p, 0, jl : jl + nl], g[p, 1, jl : jl + nl]
+                    gaa = g[pidx[1 + a, 1 + a], 0, jl : jl + nl]
+                    for n in range(nl):
+                        h = ha[n]
+                        cross[n] += h.real * gr[n] - h.imag * gi[n]
+                        quad[n] += (h.real * h.real + h.imag * h.imag) * gaa[n]
                     for b in range(a + 1, n_in):
                         p = pidx[1 + a, 1 + b]
-                        for l in range(la, lb):
-                            j = j0 + l
-                            h = H[i, a, l]
-                            hb = H[i, b, l]
+                        hbs = H[i, b, la:lb]
+                        gr, gi = g[p, 0, jl : jl + nl], g[p, 1, jl : jl + nl]
+                        for n in range(nl):
+                            h = ha[n]
+                            hb = hbs[n]
                             pr = h.real * hb.real + h.imag * hb.imag  # H_ia conj(H_ib)
                             pi = h.imag * hb.real - h.real * hb.imag
-                            quad[l - la] += 2.0 * (pr * g[p, 0, j] - pi * g[p, 1, j])
-                q = pidx[yi, yi]
-                for l in range(la, lb):
-                    j = j0 + l
-                    gvv = g[q, 0, j] - 2.0 * cross[l - la] + quad[l - la]
+                            quad[n] += 2.0 * (pr * gr[n] - pi * gi[n])
+                gyy = g[pidx[yi, yi], 0, jl : jl + nl]
+                for n in range(nl):
+                    gvv = gyy[n] - 2.0 * cross[n] + quad[n]
                     gvv = 0.0 if gvv < 0.0 else gvv
-                    w = gvv / (g[pdd, 0, j] * n_eff)
-                    for c in range(n_in):
-                        z = Sinv[k, c, l]
-                        var[i, c, l] += w * (z.real * z.real + z.imag * z.imag)
+                    w[n] = gvv / (gdd[n] * n_eff)
+                for c in range(n_in):
+                    sv, vv = Sinv[k, c, la:lb], var[i, c, la:lb]
+                    for n in range(nl):
+                        z = sv[n]
+                        vv[n] += w[n] * (z.real * z.real + z.imag * z.imag)
         la = lb
     return 0
 
@@ -790,7 +795,7 @@ class WelchAccumulator:
 
         def part(t: int, lo: int, hi: int) -> None:
             lu = np.empty((n_in, n_in), complex)
-            tmp = np.empty((2, PRODUCT_LINE_BLOCK))
+            tmp = np.empty((3, PRODUCT_LINE_BLOCK))
             status[t] = self._line_kernel(self._acc, pidx, order, lines, float(n_eff), S, PS,
                                           coh, H, var, Sinv, lu, tmp, lo, hi)
 
