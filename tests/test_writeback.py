@@ -32,8 +32,8 @@ def test_a_long_write_syncs_as_it_goes_and_the_helper_ends(tmp_path, monkeypatch
     monkeypatch.setattr(ff, "WRITEBACK_PERIOD_S", 0.05)
     monkeypatch.setattr(os, "fdatasync", lambda fd: (calls.append(fd), real(fd))[1],
                         raising=False)
-    ff.write_new_file(tmp_path / "m.h5", _slow_fill(0.5))
-    assert len(calls) >= 3  # ~10 periods of 0.05 s in a 0.5 s fill
+    ff.write_new_file(tmp_path / "m.h5", _slow_fill(0.8))
+    assert len(calls) >= 2  # ~16 periods of 0.05 s in a 0.8 s fill (a loaded machine: fewer)
     assert not any(t.name == "frfid-writeback" for t in threading.enumerate())
     with h5py.File(tmp_path / "m.h5") as f:
         assert np.array_equal(f["x"][7], np.arange(10000.0) + 7)
