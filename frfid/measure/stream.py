@@ -110,15 +110,20 @@ def write_streamed_measurement(
     result: dict[str, Any] = {}
 
     def fill(f: h5py.File) -> None:
-        write_root_attrs(f, robot.name)
-        f.create_dataset("robot", data=robot.source_text, dtype=h5py.string_dtype())
-        g = f.create_group("experiment")
-        write_experiment_header(g, fs_hz, n_samples, raw_dtype, spec.to_json())
-        # made before the run: the sink is called from the rig's experiment threads
-        sets = {k: _joint_datasets(g, excited[k] + 1, n_samples, n, raw_dtype)
-                for k in range(len(excited))}
-        accs = {k: welch_accumulator(1, 1 + 2 * n, n_samples, fs_hz, spectral, n_in=n)
-                for k in range(len(excited))}
+        sets: dict[int, dict[str, h5py.Dataset]] = {}
+        accs: dict[int, WelchAccumulator] = {}
+
+        def prepare() -> None:
+            """The file's header, datasets and accumulators: made by the calling thread
+            while the rig's workers draw the first excitations (before the first chunk)."""
+            write_root_attrs(f, robot.name)
+            f.create_dataset("robot", data=robot.source_text, dtype=h5py.string_dtype())
+            write_experiment_header(f.create_group("experiment"), fs_hz, n_samples,
+                                    raw_dtype, spec.to_json())
+            for k in range(len(excited)):
+                sets[k] = _joint_datasets(f["experiment"], excited[k] + 1, n_samples, n,
+                                          raw_dtype)
+                accs[k] = welch_accumulator(1, 1 + 2 * n, n_samples, fs_hz, spectral, n_in=n)
 
         def sink(k: int, start: int, d: np.ndarray, u: np.ndarray, y: np.ndarray) -> None:
             stop = start + d.shape[0]
@@ -135,9 +140,9 @@ def write_streamed_measurement(
 
         exp = simulate_rig_streamed(
             robot, spec, fs_hz, duration_s, seed, sink=sink, chunk_samples=chunk_samples,
-            progress=sim_progress, excited=excited,
+            progress=sim_progress, excited=excited, prepare=(prepare,),
         )
-        write_further_attrs(g, experiment_attrs(exp))
+        write_further_attrs(f["experiment"], experiment_attrs(exp))
         _write_controllers(f, [
             ControllerRecord(np.asarray(j.controller_num), np.asarray(j.controller_den), nd, dd,
                              fs_hz)
