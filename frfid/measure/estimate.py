@@ -49,6 +49,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
+from functools import lru_cache
 from typing import Any
 
 import numpy as np
@@ -377,11 +378,21 @@ def welch_accumulator(
     :func:`estimate_frf` uses are accumulated (:func:`estimator_pairs`); None: all pairs.
     """
     nperseg = settings.resolved_nperseg(n_samples, fs_hz)
-    win = get_window(settings.window, nperseg)
+    win = _welch_window(settings.window, nperseg) if isinstance(settings.window, str) else (
+        get_window(settings.window, nperseg))
     pairs = None if n_in is None else estimator_pairs(n_in, n_channels - 1 - n_in)
     return WelchAccumulator(
         n_exp, n_channels, win, settings.step(nperseg), settings.detrend, pairs=pairs
     )
+
+
+@lru_cache(maxsize=8)
+def _welch_window(name: str, nperseg: int) -> np.ndarray:
+    """``get_window(name, nperseg)``, computed once per name and length (read-only: the
+    accumulators share it; ~1 ms for 16384 samples, paid by every estimate before)."""
+    win = get_window(name, nperseg)
+    win.flags.writeable = False
+    return win
 
 
 def estimator_pairs(n_in: int, n_out: int) -> np.ndarray:

@@ -563,7 +563,7 @@ class WelchAccumulator:
     ) -> None:
         from frfid.jitcache import numba_enabled
 
-        self.window = np.ascontiguousarray(window, dtype=float)
+        self.window = np.array(window, dtype=float)  # its own (writable) copy
         self.nperseg = m = self.window.size
         self.step = int(step)
         self.n_exp, self.n_channels = int(n_exp), int(n_channels)
@@ -697,8 +697,9 @@ class WelchAccumulator:
         threads = self._workers if _KERNEL_THREADS is None else _KERNEL_THREADS
         threads = threads if _FEEDS.active == 1 else 1
         buf = self._buffer(starts.size)
-        cuts = np.linspace(0, starts.size, min(threads, starts.size) + 1).round().astype(int)
-        checks = np.zeros((cuts.size - 2, 2, self.n_channels))  # threads 1.. : their sums
+        n_t = min(threads, starts.size)
+        cuts = [t * starts.size // n_t for t in range(n_t + 1)]
+        checks = np.zeros((n_t - 1, 2, self.n_channels))  # threads 1.. : their sums
         tasks = []
         for t, (k0, k1) in enumerate(zip(cuts[:-1], cuts[1:], strict=True)):
             spread, bad = (self._spread[e], self._bad[e]) if t == 0 else checks[t - 1]
@@ -715,7 +716,7 @@ class WelchAccumulator:
             self._bad[e] += checks[:, 1].sum(axis=0)
         X = sp_fft.rfft(buf, axis=-1, workers=self._workers, overwrite_x=True)
         Xf = X.view(np.float64)
-        edges = np.linspace(0, self._n_blocks, threads + 1).round().astype(int)
+        edges = [t * self._n_blocks // threads for t in range(threads + 1)]
         xp = self._planes(threads)
         _run([[(self._product_kernel, Xf, xp[t], self._acc[e], self._pa, self._pb, int(lo),
                 int(hi))]
