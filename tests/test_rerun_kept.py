@@ -23,36 +23,42 @@ runner = CliRunner()
 
 
 def _run(*args: str) -> str:
+    """The command's output without any whitespace (the console wraps long lines anywhere,
+    inside a long path too)."""
     out = runner.invoke(app, list(args))
     assert out.exit_code == 0, out.output
-    return " ".join(out.output.split())  # the console wraps long lines
+    return _squash(out.output)
+
+
+def _squash(text: str) -> str:
+    return "".join(text.split())
 
 
 def test_fit_rerun_with_the_same_numbers_keeps_the_file(slave_h5, tmp_path: Path) -> None:
     path = Path(shutil.copy(slave_h5, tmp_path / "s.h5"))
-    assert f"wrote {path}:/fit" in _run("fit", str(path))
+    assert _squash(f"wrote {path}:/fit") in _run("fit", str(path))
     first = file_version(path)
     out = _run("fit", str(path), "--force")
-    assert f"kept {path}:/fit" in out and "wrote" not in out
+    assert _squash(f"kept {path}:/fit") in out and "wrote" not in out
     assert file_version(path) == first
-    again = json.loads(_run("fit", str(path), "--force", "--json"))
+    again = json.loads(runner.invoke(app, ["fit", str(path), "--force", "--json"]).output)
     assert again["rewritten"] is False and again["replaced"] is True
     assert file_version(path) == first
     out = _run("fit", str(path), "--force", "--fmax", "20")
-    assert f"wrote {path}:/fit (replaced the earlier /fit)" in out
+    assert _squash(f"wrote {path}:/fit (replaced the earlier /fit)") in out
     assert file_version(path) != first
 
 
 def test_tune_rerun_with_the_same_numbers_keeps_the_file(slave_h5, tmp_path: Path) -> None:
     path = Path(shutil.copy(slave_h5, tmp_path / "s.h5"))
     _run("fit", str(path))
-    assert f"wrote {path}:/tune" in _run("tune", str(path), "--bandwidth", "3")
+    assert _squash(f"wrote {path}:/tune") in _run("tune", str(path), "--bandwidth", "3")
     first = file_version(path)
     out = _run("tune", str(path), "--bandwidth", "3", "--force")
-    assert f"kept {path}:/tune" in out and "wrote" not in out
+    assert _squash(f"kept {path}:/tune") in out and "wrote" not in out
     assert file_version(path) == first
     out = _run("tune", str(path), "--bandwidth", "3.5", "--force")
-    assert f"wrote {path}:/tune (replaced" in out
+    assert _squash(f"wrote {path}:/tune (replaced") in out
     assert file_version(path) != first
 
 
