@@ -427,7 +427,9 @@ def test_line_estimates_equal_the_numpy_formulas():
     settings = SpectralSettings(nperseg=512)
     acc = welch_accumulator(3, 7, d.shape[1], 100.0, settings, n_in=3)
     acc.feed([d[:, :, None], u, y])
-    acc._acc[1, 0, 0, :, 40:45] = 0.0  # G_dd of experiment 1 = 0 on lines 40-44
+    B = acc._acc.shape[-1]  # lines a block of the sums' layout
+    for f in range(40, 45):  # G_dd (pair 0) of experiment 1 = 0 on lines 40-44
+        acc._acc[1, f // B, 0, :, f % B] = 0.0
     order = np.array([2, 0, 1])
     ctrl = lambda f: np.full((3, f.size), 2.0 + 1j)  # noqa: E731
     assert acc.compiled
@@ -444,7 +446,7 @@ def test_line_estimates_equal_the_numpy_formulas():
     acc.compiled = True
     pidx = {(a, b): p for p, (a, b) in enumerate(zip(acc._pa, acc._pb, strict=True))}
     for a in (1, 2, 3):  # G_ud of experiment 0 (input 1's) = 0 on line 60: S singular
-        acc._acc[0, 0, pidx[0, a], :, 60] = 0.0
+        acc._acc[0, 60 // B, pidx[0, a], :, 60 % B] = 0.0
     for compiled in (True, False):
         acc.compiled = compiled
         with pytest.raises(FrfidError, match="singular"):

@@ -47,13 +47,13 @@ from scipy import fft as sp_fft
 
 from frfid.jitcache import compiled
 
-__all__ = ["WelchAccumulator", "fft_workers", "segment_batch"]
+__all__ = ["WelchAccumulator", "fft_workers", "product_block", "segment_batch"]
 
 DEFAULT_L2_BYTES = 1 << 20  # when /sys does not say
 FFT_BUFFER_L2_MULTIPLE = 8  # samples per rfft call: this many L2 caches of float64
-# lines per block in _add_products (a block's planes and its accumulator stay in L2; a
-# constant of the kernel, frozen into it when it is compiled)
-PRODUCT_LINE_BLOCK = 128
+# lines per block of the products and the sums' layout (product_block): a power of two,
+# at most this many, with the block's planes and sums in half of the L2 cache
+PRODUCT_BLOCK_MAX = 512
 WINDOW_TILE = 64  # sample rows per tile of _window_segments' copy (64 x c doubles: in L1)
 
 
@@ -73,6 +73,24 @@ def _l2_cache_bytes() -> int:
     except (OSError, ValueError):
         pass
     return DEFAULT_L2_BYTES
+
+
+def product_block(n_channels: int, n_pairs: int, n_seg: int) -> int:
+    """Lines per block of the pair products (and of the sums' layout): the largest power of
+    two, 16 to ``PRODUCT_BLOCK_MAX``, whose working set (each pair's real and imaginary
+    sums and every channel's planes of ``n_seg`` segments, float64) fits in half of the L2
+    cache, so it follows the cache as the channels and pairs grow.
+
+    Examples
+    --------
+    >>> 16 <= product_block(13, 76, 4) <= PRODUCT_BLOCK_MAX
+    True
+    """
+    per_line = 8 * 2 * (n_pairs + n_channels * n_seg)
+    block = PRODUCT_BLOCK_MAX
+    while block > 16 and block * per_line > _l2_cache_bytes() // 2:
+        block //= 2
+    return block
 
 
 def segment_batch(n_channels: int, nperseg: int) -> int:
@@ -224,14 +242,15 @@ def _row_sums(row, tc, ref):  # pragma: no cover - both paths
 
 def _add_products(Xf, xp, acc, pa, pb, ib0, ib1):  # pragma: no cover - both paths
     """``acc[ib, p] += sum_k X[a, k, f] conj(X[b, k, f])`` for the pairs ``p = (pa[p], pb[p])``
-    and the line blocks ``ib0 <= ib < ib1`` (``f = ib * PRODUCT_LINE_BLOCK + j``).
+    and the line blocks ``ib0 <= ib < ib1`` (``f = ib * B + j``, B = acc.shape[3]: the
+    block's lines, :func:`product_block`).
 
     Xf (C, K, 2 F) float64: the spectra X (C, K, F) complex128 viewed as (real, imaginary)
-    pairs; acc (n_blocks, P, 2, PRODUCT_LINE_BLOCK) float64: per block of lines, each
+    pairs; acc (n_blocks, P, 2, B) float64: per block of lines, each
     pair's real and imaginary sums, contiguous (the block's accumulator is read and written
     once per call, as one stream, and stays in L2 while it is summed into); pa/pb (P,)
     int64. The block's spectra are first split into real and imaginary planes (which
-    vectorise) in the scratch xp (C, >= K, 2, PRODUCT_LINE_BLOCK) float64 (one per thread:
+    vectorise) in the scratch xp (C, >= K, 2, B) float64 (one per thread:
     the kernel allocates nothing). Runs of four consecutive pairs with the same channel a
     (the wanted pairs come in row order) are summed in one loop that loads ``X_a`` once for
     the four products; each sum is the same sequence of operations as for a single pair.
@@ -240,7 +259,7 @@ def _add_products(Xf, xp, acc, pa, pb, ib0, ib1):  # pragma: no cover - both pat
     n_ch, n_seg, n2f = Xf.shape
     n_f = n2f // 2
     n_pair = pa.shape[0]
-    block = PRODUCT_LINE_BLOCK
+    block = acc.shape[3]
     for ib in range(ib0, ib1):
         f0 = ib * block
         nb = min(n_f, f0 + block) - f0
@@ -292,11 +311,11 @@ def _add_products(Xf, xp, acc, pa, pb, ib0, ib1):  # pragma: no cover - both pat
 
 def _flush(acc, pa, pb, sums):  # pragma: no cover - both paths
     """``sums[pa[p], pb[p], f] += acc[ib, p, 0, j] + 1j acc[ib, p, 1, j]`` (``f = ib *
-    PRODUCT_LINE_BLOCK + j < F``): one experiment's block-laid sums (n_blocks, P, 2,
-    PRODUCT_LINE_BLOCK) added into the pairs of its (C, C, F) complex sums, pair by pair
+    B + j < F``, B = acc.shape[3]): one experiment's block-laid sums (n_blocks, P, 2, B)
+    added into the pairs of its (C, C, F) complex sums, pair by pair
     (each pair's row in order), in one pass over both."""
     n_f = sums.shape[2]
-    block = PRODUCT_LINE_BLOCK
+    block = acc.shape[3]
     for p in range(pa.shape[0]):
         row = sums[pa[p], pb[p]]
         for ib in range(acc.shape[0]):
@@ -309,7 +328,7 @@ def _line_estimates(acc, pidx, order, lines, n_eff, S, PS, coh, H, var, Sinv, lu
                     l1):  # pragma: no cover - both paths
     """Every Welch output on the lines ``lines[l0:l1]`` straight from the block-laid sums.
 
-    acc (n_exp, n_blocks, P, 2, PRODUCT_LINE_BLOCK) float64: the accumulator's sums;
+    acc (n_exp, n_blocks, P, 2, B) float64: the accumulator's sums (B lines a block);
     pidx (C, C) int64: the pair index of channels ``a <= b`` in acc (channel 0 d, then
     n_in inputs u, then n_out outputs y); order (n_in,) int64: the experiment exciting
     input j; lines (L,) int64 ascending: the line of each output column; n_eff: effective
@@ -321,13 +340,13 @@ def _line_estimates(acc, pidx, order, lines, n_eff, S, PS, coh, H, var, Sinv, lu
     formulas of :func:`frfid.measure.estimate.welch_from_spectra`, per line. A run of
     consecutive lines in one block of sums is done together, each step in a loop over the
     run (the block's sums are read row by row, contiguously). lu (n_in, n_in) complex128
-    and tmp (3, PRODUCT_LINE_BLOCK) float64 are scratch (one per thread: nothing
+    and tmp (3, B) float64 are scratch (one per thread: nothing
     allocated).
     Returns 0, or 1 if S is singular on a line (an exact zero pivot, as LAPACK's).
     """
     n_in = S.shape[0]
     n_out = PS.shape[0]
-    block = PRODUCT_LINE_BLOCK
+    block = acc.shape[4]
     pdd = pidx[0, 0]
     la = l0
     while la < l1:
@@ -587,10 +606,11 @@ class WelchAccumulator:
         pa, pb = np.nonzero(wanted)
         self._pa = np.ascontiguousarray(pa, dtype=np.int64)
         self._pb = np.ascontiguousarray(pb, dtype=np.int64)
-        self._n_blocks = -(-self.n_f // PRODUCT_LINE_BLOCK)
-        # the sums, per experiment in blocks of lines: (n_exp, n_blocks, P, 2, block)
-        self._acc = _zeroed_sums((self.n_exp, self._n_blocks, pa.size, 2, PRODUCT_LINE_BLOCK))
         self._batch = segment_batch(self.n_channels, m)
+        self._block = product_block(self.n_channels, pa.size, self._batch)
+        self._n_blocks = -(-self.n_f // self._block)
+        # the sums, per experiment in blocks of lines: (n_exp, n_blocks, P, 2, block)
+        self._acc = _zeroed_sums((self.n_exp, self._n_blocks, pa.size, 2, self._block))
         self._workers = fft_workers()
         self._flat: np.ndarray | None = None  # the rfft input buffer (see _buffer)
         self._blocks = {"block": self._acc, "buffer": None}  # given back when collected
@@ -724,9 +744,9 @@ class WelchAccumulator:
               if hi > lo], threads)
 
     def _planes(self, threads: int) -> np.ndarray:
-        """The products kernel's scratch, one (C, batch, 2, PRODUCT_LINE_BLOCK) per thread."""
+        """The products kernel's scratch, one (C, batch, 2, block) per thread."""
         if self._xp is None or self._xp.shape[0] < threads:
-            self._xp = np.empty((threads, self.n_channels, self._batch, 2, PRODUCT_LINE_BLOCK))
+            self._xp = np.empty((threads, self.n_channels, self._batch, 2, self._block))
         return self._xp
 
     def upper_sums(self) -> np.ndarray:
@@ -796,7 +816,7 @@ class WelchAccumulator:
 
         def part(t: int, lo: int, hi: int) -> None:
             lu = np.empty((n_in, n_in), complex)
-            tmp = np.empty((3, PRODUCT_LINE_BLOCK))
+            tmp = np.empty((3, self._block))
             status[t] = self._line_kernel(self._acc, pidx, order, lines, float(n_eff), S, PS,
                                           coh, H, var, Sinv, lu, tmp, lo, hi)
 
