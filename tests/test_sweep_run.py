@@ -133,7 +133,10 @@ def test_an_interrupted_sweep_keeps_its_finished_rows_and_says_so(setup: dict) -
     folder = setup["folder"]
     spec = write_sweep(folder / "long.toml", setup["master"], setup["slave"],
                        bandwidths="[3.0, 4.0, 5.0, 6.0]", name="long")
-    spec.write_text(spec.read_text().replace("hi = 1 }", "hi = 39 }"))  # 160 runs
+    # 1600 runs (~0.025 s each since stop 25's simulator, ~40 s in all): the table's first
+    # write (5 s into the runs) must come long before the last run, or the SIGINT finds
+    # every run finished (160 runs did, at ~4 s)
+    spec.write_text(spec.read_text().replace("hi = 1 }", "hi = 399 }"))
     out = folder / "long.parquet"
     proc = subprocess.Popen([sys.executable, "-m", "frfid", "sweep", str(spec), "--workers",
                              "1", "--out", str(out)], stdout=subprocess.PIPE,
@@ -150,7 +153,7 @@ def test_an_interrupted_sweep_keeps_its_finished_rows_and_says_so(setup: dict) -
                     "sweep's table; run the same command again to resume"), err
     assert "Traceback" not in err
     df = pd.read_parquet(out)
-    assert 0 < len(df) < 160
+    assert 0 < len(df) < 1600
     assert list(df["run_id"]) == list(range(len(df))) and (df["status"] == "ok").all()
     _, meta = read_table(out)
     assert meta["sweep_file"] == spec.read_text()
