@@ -216,8 +216,10 @@ def _write_hdf5(tmp: Path, mode: str, fill: Callable[[h5py.File], None]) -> None
     """Open ``tmp`` (mode ``"w"`` or ``"r+"``), run ``fill``, close, flush to disk."""
     with open(tmp, "w+b" if mode == "w" else "r+b") as raw:
         guard = _GuardedFile(raw)
-        with h5py.File(guard, mode, locking=False) as f, _written_back(raw.fileno()):
+        with h5py.File(guard, mode, locking=False) as f, _written_back(raw.fileno()) as early:
             fill(f)
+        if guard.error is None and early:  # reported once per descriptor: see _written_back
+            guard.error = early[0]
         if guard.error is None:
             guard._guard(lambda: (raw.flush(), os.fsync(raw.fileno())), None)
         if guard.error is not None:
@@ -228,30 +230,38 @@ WRITEBACK_PERIOD_S = 0.4  # how often a long write's data written so far goes to
 
 
 @contextmanager
-def _written_back(fd: int) -> Iterator[None]:
+def _written_back(fd: int) -> Iterator[list[OSError]]:
     """While a file is being filled, send what is written so far to the disk every
     :data:`WRITEBACK_PERIOD_S` (``os.fdatasync`` in a helper thread, which holds no lock
     and touches nothing but the descriptor), so that the final ``fsync`` (the write's last
     step before the atomic rename) waits only for the rest: a 100 s measurement writes
-    ~77 MB, whose ``fsync`` at the end cost ~0.15 s of waiting (issue 15 item 4). An
-    error here is left to the final ``fsync``, which reports it as before; a write
-    shorter than one period never syncs early."""
+    ~77 MB, whose ``fsync`` at the end cost ~0.15 s of waiting (issue 15 item 4); a write
+    shorter than one period never syncs early.
+
+    Yields the list that receives the helper's error (it stops at the first), which the
+    caller must treat as a failed write: Linux reports a write-back error (EIO, ENOSPC
+    on thin or network storage) to one ``fsync``/``fdatasync`` of a descriptor only, so
+    after the helper has seen it the final ``fsync`` of the same descriptor succeeds and
+    a file with lost pages would be landed (hos26; it used to be left to the final
+    ``fsync``)."""
     import threading
 
     done = threading.Event()
     datasync = getattr(os, "fdatasync", os.fsync)  # macOS has no fdatasync
+    errors: list[OSError] = []
 
     def sync() -> None:
         while not done.wait(WRITEBACK_PERIOD_S):
             try:
                 datasync(fd)
-            except OSError:
+            except OSError as exc:
+                errors.append(exc)
                 return
 
     helper = threading.Thread(target=sync, name="frfid-writeback", daemon=True)
     helper.start()
     try:
-        yield
+        yield errors
     finally:
         done.set()
         helper.join()

@@ -39,16 +39,28 @@ def test_a_long_write_syncs_as_it_goes_and_the_helper_ends(tmp_path, monkeypatch
         assert np.array_equal(f["x"][7], np.arange(10000.0) + 7)
 
 
-def test_a_failing_early_sync_is_left_to_the_final_fsync(tmp_path, monkeypatch) -> None:
+def test_a_failing_early_sync_fails_the_write(tmp_path, monkeypatch) -> None:
+    """An early sync's error fails the write (Linux reports a write-back error to one
+    fsync of a descriptor only: the final fsync would then succeed, and it used to land
+    the file); a failing final fsync is reported too; nothing is left, the helper ends."""
+    seen = threading.Event()
+    real = getattr(os, "fdatasync", os.fsync)
+
     def broken(fd: int) -> None:
+        seen.set()
         raise OSError(errno.EIO, "Input/output error")
 
-    monkeypatch.setattr(ff, "WRITEBACK_PERIOD_S", 0.02)
+    def fill(f: h5py.File) -> None:  # until the helper has synced once (no timing)
+        f["x"] = np.arange(1000.0)
+        assert seen.wait(60)
+
+    monkeypatch.setattr(ff, "WRITEBACK_PERIOD_S", 0.01)
     monkeypatch.setattr(os, "fdatasync", broken, raising=False)
-    ff.write_new_file(tmp_path / "ok.h5", _slow_fill(0.2))  # the early syncs' error ignored
-    assert (tmp_path / "ok.h5").is_file()
+    with pytest.raises(FrfidError, match="cannot write .*EIO"):
+        ff.write_new_file(tmp_path / "early.h5", fill)
+    monkeypatch.setattr(os, "fdatasync", real, raising=False)
     monkeypatch.setattr(os, "fsync", broken)  # the final one fails: reported, nothing left
     with pytest.raises(FrfidError, match="cannot write"):
         ff.write_new_file(tmp_path / "bad.h5", _slow_fill(0.1))
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["ok.h5"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == []
     assert not any(t.name == "frfid-writeback" for t in threading.enumerate())
