@@ -857,19 +857,36 @@ def _same_content(a: h5py.Group, b: h5py.Group, skip: frozenset[str] = frozenset
     if not _same_attrs(a, b):
         return False
     names = sorted(n for n in a if n not in skip)
-    return names == sorted(n for n in b if n not in skip) and all(
-        _same_member(a[n], b[n]) for n in names)
+    return names == sorted(n for n in b if n not in skip) and _same_children(a, b, names)
+
+
+def _same_children(a: h5py.Group, b: h5py.Group, names: list[str]) -> bool:
+    """The members ``names`` of two groups, equal. A soft (or external) link is compared
+    as a link, by its path, never followed (:func:`feed_content`'s walk does not follow
+    links either; in the dry run's copy a link into ``/experiment`` dangles)."""
+    for n in names:
+        la, lb = a.get(n, getlink=True), b.get(n, getlink=True)
+        if type(la) is not h5py.HardLink or type(lb) is not h5py.HardLink:
+            if type(la) is not type(lb) or (getattr(la, "path", None), getattr(
+                    la, "filename", None)) != (getattr(lb, "path", None),
+                                               getattr(lb, "filename", None)):
+                return False
+        elif not _same_member(a[n], b[n]):
+            return False
+    return True
 
 
 def _same_member(a: Any, b: Any) -> bool:
-    """One member of :func:`_same_content`: a group's attributes and members, or a
-    dataset's attributes and value (:func:`_same_value`)."""
-    if isinstance(a, h5py.Dataset) != isinstance(b, h5py.Dataset) or not _same_attrs(a, b):
+    """One member of :func:`_same_content`: a group's attributes and members, a dataset's
+    attributes and value (:func:`_same_value`), a named datatype's attributes and type."""
+    if type(a) is not type(b) or not _same_attrs(a, b):
         return False
     if isinstance(a, h5py.Dataset):
         return _same_value(a[()], b[()])
-    names = sorted(a)
-    return names == sorted(b) and all(_same_member(a[n], b[n]) for n in names)
+    if isinstance(a, h5py.Group):
+        names = sorted(a)
+        return names == sorted(b) and _same_children(a, b, names)
+    return isinstance(a, h5py.Datatype) and a.dtype == b.dtype
 
 
 def _same_attrs(a: Any, b: Any) -> bool:
