@@ -7,7 +7,10 @@ Each failure case failed before its fix (docs/RELIABILITY.md); none depends on t
 from __future__ import annotations
 
 import os
+import shutil
+from contextlib import contextmanager
 from datetime import UTC, datetime
+from pathlib import Path
 
 import h5py
 import numpy as np
@@ -85,3 +88,76 @@ def test_keep_unchanged_compares_links_as_links(tmp_path) -> None:
 
     assert unchanged_by(path, relink("/frf/H"))
     assert not unchanged_by(path, relink("/frf/freq"))
+
+
+# ------------------------------------------------------- fit/tune: a group landed meanwhile
+
+
+@contextmanager
+def _another_command_first(monkeypatch, other):
+    """fileformat.locked, with ``other()`` run once just before the lock is taken: another
+    command whose update won the race for the lock while this one checked the file."""
+    import frfid.fileformat as ff
+
+    real = ff.locked
+    pending = [other]
+
+    @contextmanager
+    def racing(target, timeout_s=None):
+        if pending:
+            pending.pop()()
+        with real(target, timeout_s) as t:
+            yield t
+
+    monkeypatch.setattr(ff, "locked", racing)
+    yield
+
+
+def test_a_fit_landed_while_waiting_for_the_lock_is_not_replaced(
+    slave_h5, tmp_path, monkeypatch
+) -> None:
+    """Two ``frfid fit FILE`` (no --force) at once: the second checked that there was no
+    /fit before the first landed its own; under the lock it used to delete the first's
+    /fit and write its own, and both said 'wrote'. Now the second is refused."""
+    from frfid.errors import FrfidError
+    from frfid.fileformat import content_stamp
+    from frfid.workflow import FitOptions, run_fit
+
+    path = Path(shutil.copy(slave_h5, tmp_path / "s.h5"))
+    landed = []
+
+    def other() -> None:
+        run_fit(path, FitOptions(fmax=20.0))
+        landed.append(content_stamp(path, ("fit",)))
+
+    with (
+        _another_command_first(monkeypatch, other),
+        pytest.raises(FrfidError, match=r"/fit: exists \(written meanwhile by another command\)"),
+    ):
+        run_fit(path)
+    assert landed and content_stamp(path, ("fit",)) == landed[0]
+
+
+def test_a_tune_landed_while_waiting_for_the_lock_is_not_replaced(
+    slave_h5, tmp_path, monkeypatch
+) -> None:
+    from frfid.errors import FrfidError
+    from frfid.fileformat import content_stamp
+    from frfid.workflow import TuneOptions, run_fit, run_tune
+
+    path = Path(shutil.copy(slave_h5, tmp_path / "s.h5"))
+    run_fit(path)
+    landed = []
+
+    def other() -> None:
+        run_tune(path, TuneOptions(bandwidth_hz=3.5))
+        landed.append(content_stamp(path, ("tune",)))
+
+    with (
+        _another_command_first(monkeypatch, other),
+        pytest.raises(
+            FrfidError, match=r"/tune/joint\d: exists \(written meanwhile by another command\)"
+        ),
+    ):
+        run_tune(path, TuneOptions(bandwidth_hz=3.0))
+    assert landed and content_stamp(path, ("tune",)) == landed[0]

@@ -91,6 +91,9 @@ def write_fits(fits: FileFit, force: bool = False, stamp: str | None = None) -> 
             raise FrfidError(f"{path}: /frf changed while fitting (another command replaced the"
                              " measurement); nothing was written: fit again")
         if FIT_GROUP in f:
+            if not force:  # landed after the check above, while this one waited for the lock
+                raise FrfidError(f"{path}: /fit: exists (written meanwhile by another"
+                                 " command); use `force=True` to replace it")
             del f[FIT_GROUP]
         g = f.create_group(FIT_GROUP)
         g.attrs["created"] = datetime.now(UTC).isoformat(timespec="seconds")

@@ -582,6 +582,9 @@ def write_tunes(path: str | Path, results: Sequence[TuneResult], force: bool = F
         g.attrs["frfid_version"] = __version__
         for r in results:
             if r.plant.name in g:
+                if not force:  # landed after the check above, while this one waited
+                    raise FrfidError(f"{path}: /tune/{r.plant.name}: exists (written meanwhile"
+                                     " by another command); use `force=True` to replace it")
                 del g[r.plant.name]
             write_record(g.create_group(r.plant.name),
                          TuneRecord.from_result(r, created, __version__))
