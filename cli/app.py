@@ -7,12 +7,14 @@ pyproject.toml pins the typer range the tests run on.
 
 from __future__ import annotations
 
+import contextlib
 import sys
 from typing import Annotated
 
 import typer
 
 from frfid_cli import analyze, export, fit, measure, report, shape, simulate, sweep, tune
+from frfid_cli.common import MarkedStdout, StdoutError
 
 __all__ = ["COMMAND_MODULES", "app", "main"]
 
@@ -109,6 +111,8 @@ def main(argv: list[str] | None = None) -> None:
     from frfid.fileformat import install_signal_handlers
 
     install_signal_handlers()
+    if argv is None and sys.stdout is not None:  # the process's own output: see _run
+        sys.stdout = MarkedStdout(sys.stdout)
     try:
         code = _run(argv)
     except BaseException as exc:  # noqa: BLE001 - Ctrl-C / SIGTERM, see _interrupted
@@ -145,12 +149,40 @@ def _exit_without_teardown(code: int) -> None:
         sys.exit(code)
     shutdown()
     run_exitfuncs()
-    for stream in (sys.stdout, sys.stderr):
-        try:
-            stream.flush()
-        except (OSError, ValueError, AttributeError):  # a closed pipe: as Python's exit
-            code = code or 120
+    try:
+        sys.stdout.flush()
+    except OSError as exc:  # what Python's exit would report as "Exception ignored"
+        code = _output_failed(exc, code)
+    except (ValueError, AttributeError):  # closed or replaced: as Python's exit
+        code = code or 120
+    try:
+        sys.stderr.flush()
+    except (OSError, ValueError, AttributeError):
+        code = code or 120
     os._exit(code)
+
+
+def _output_failed(exc: OSError, code: int) -> int:
+    """One line for output that could not be written (the command's work, e.g. a file it
+    wrote, stands); the exit status: the command's, or 2 (1 for a closed pipe, silent, as
+    click exits when the pipe closes during the command). Later writes of the standard
+    output go nowhere, so the exit's flush does not fail again."""
+    import errno
+    import os
+
+    if exc.errno == errno.EPIPE:
+        code = code or 1
+    else:
+        from frfid.fileformat import os_error_reason
+
+        code = code or 2
+        with contextlib.suppress(OSError, ValueError):
+            sys.stderr.write(f"frfid: error: standard output: cannot write"
+                             f" ({os_error_reason(exc)}); what was printed is incomplete\n")
+            sys.stderr.flush()
+    with contextlib.suppress(OSError):
+        sys.stdout = open(os.devnull, "w")  # noqa: SIM115 - the process's last stream
+    return code
 
 
 def _run(argv: list[str] | None) -> int:
@@ -166,6 +198,8 @@ def _run(argv: list[str] | None) -> int:
     try:
         with check_session():
             code = command.main(args=args, prog_name="frfid", standalone_mode=False)
+    except StdoutError as exc:  # a print to a full disk: one line, not a traceback
+        code = _output_failed(exc, 0)
     except typer.Abort:
         typer.echo("frfid: aborted", err=True)
         code = 130

@@ -20,13 +20,43 @@ from frfid.progress import Heartbeat
 from frfid.util import json_default
 
 __all__ = [
-    "PARAMETER_FLAGS", "RobotFileOption", "StageProgress", "console", "fail", "file_argument",
+    "PARAMETER_FLAGS", "MarkedStdout", "RobotFileOption", "StageProgress", "StdoutError",
+    "console", "fail", "file_argument",
     "flag", "force_option", "interrupt_note", "json_option", "print_json", "progress_bar",
     "set_interrupt_note", "spelled", "stage_file", "user_errors",
 ]
 
 console = Console()
 err_console = Console(stderr=True)
+
+
+class StdoutError(OSError):
+    """A write of the standard output failed (a full disk or ``ulimit -f`` under
+    ``frfid ... > FILE``, a closed pipe): raised by :class:`MarkedStdout`, reported by the
+    console entry as one line (:func:`frfid_cli.app.main`)."""
+
+
+class MarkedStdout:
+    """The standard output, its write errors raised as :class:`StdoutError` (the same errno:
+    click's closed-pipe exit still applies); everything else is the stream's own."""
+
+    def __init__(self, stream: Any) -> None:
+        self._stream = stream
+
+    def write(self, text: str) -> int:
+        try:
+            return self._stream.write(text)
+        except OSError as exc:
+            raise StdoutError(exc.errno, exc.strerror) from exc
+
+    def flush(self) -> None:
+        try:
+            self._stream.flush()
+        except OSError as exc:
+            raise StdoutError(exc.errno, exc.strerror) from exc
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._stream, name)
 
 _INTERRUPT_NOTE = ["no file was changed by the unfinished step"]
 
@@ -159,6 +189,8 @@ def user_errors(flags: dict[str, str] | None = None) -> Iterator[None]:
         yield
     except FrfidError as exc:
         fail(exc.render(lambda name: (flags or {}).get(name) or flag(name)))
+    except StdoutError:  # not a file the stage wrote: the console entry reports it
+        raise
     except OSError as exc:  # a write (plots, folders) the stage did not map: name the file
         from frfid.fileformat import write_error
 

@@ -69,6 +69,7 @@ __all__ = [
     "install_signal_handlers",
     "locked",
     "open_for_reading",
+    "os_error_reason",
     "mark_format_version",
     "read_frf",
     "read_frf_units",
@@ -152,6 +153,12 @@ def _check_signals() -> None:
 
 def write_error(path: str | Path, exc: OSError) -> FrfidError:
     """One line for a failed write: the file, and what the OS said (ENOSPC, EFBIG, ...)."""
+    return FrfidError(f"{path}: cannot write ({os_error_reason(exc)}); nothing was changed")
+
+
+def os_error_reason(exc: OSError) -> str:
+    """What the OS said about a failed write, with a hint and the errno's name:
+    ``No space left on device: the disk is full, ENOSPC`` (:func:`write_error`'s reason)."""
     code = errno.errorcode.get(exc.errno or 0, "")
     reason = exc.strerror or str(exc).split("(")[0].strip() or type(exc).__name__
     hint = {
@@ -163,9 +170,7 @@ def write_error(path: str | Path, exc: OSError) -> FrfidError:
         errno.EROFS: "read-only file system",
     }.get(exc.errno or 0)
     text = reason if hint is None or hint.lower() in reason.lower() else f"{reason}: {hint}"
-    return FrfidError(
-        f"{path}: cannot write ({text}{', ' + code if code else ''}); nothing was changed"
-    )
+    return f"{text}{', ' + code if code else ''}"
 
 
 class _GuardedFile:
