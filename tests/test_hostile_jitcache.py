@@ -65,8 +65,18 @@ def compiled_cache(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return cache
 
 
+def _object_code_junk(p: Path) -> None:
+    """A data file that unpickles to the payload's shape, its object code junk without a
+    runtime symbol: jitcache's NRT check (4023b8d) passes it on to the rebuild, which
+    must fail cleanly (hos26: held)."""
+    import pickle
+
+    p.write_bytes(pickle.dumps((("lib", "object", (b"\x7fELF" + b"\0" * 60, b"")),)))
+
+
 @pytest.mark.parametrize(("suffix", "damage"), [(".nbi", _halve), (".nbi", _garbage),
-                                                (".nbc", _empty)])
+                                                (".nbc", _empty), (".nbc", _halve),
+                                                (".nbc", _object_code_junk)])
 def test_an_unreadable_entry_compiles_again_with_one_line(
         compiled_cache: Path, tmp_path: Path, suffix: str, damage: Callable) -> None:
     import shutil
