@@ -147,8 +147,12 @@ def _exit_without_teardown(code: int) -> None:
     if (shutdown is None or run_exitfuncs is None or sys.getprofile() is not None
             or sys.gettrace() is not None):
         sys.exit(code)
-    shutdown()
-    run_exitfuncs()
+    try:
+        shutdown()
+        run_exitfuncs()
+    except BaseException as exc:  # noqa: BLE001 - Ctrl-C / SIGTERM while waiting for them
+        _interrupted(exc)  # 130 / 143 and one line, as during the command
+        raise
     try:
         sys.stdout.flush()
     except OSError as exc:  # what Python's exit would report as "Exception ignored"

@@ -1,12 +1,14 @@
-"""The standard output of the console entry under hostile conditions (hos26, a pass over
-stop 25's fast exit: ``os._exit`` after flushing the streams): a full disk and ``ulimit -f``
-under ``frfid ... > FILE``, a closed pipe, and the whole output through a file and a pipe.
-Each failure case failed before its fix (docs/RELIABILITY.md); none depends on timings.
+"""The console entry's output and exit under hostile conditions (hos26, a pass over stop
+25's fast exit: ``os._exit`` after the threads, atexit and the streams' flush): a full disk
+and ``ulimit -f`` under ``frfid ... > FILE``, a closed pipe, the whole output through a file
+and a pipe, a signal while the exit waits for a thread. Each failure case failed before its
+fix (docs/RELIABILITY.md); none depends on timings.
 """
 
 from __future__ import annotations
 
 import os
+import signal
 import subprocess
 import sys
 import textwrap
@@ -110,3 +112,50 @@ def test_the_console_entry_still_writes_everything_to_a_pipe_and_a_file(tmp_path
     import json
 
     assert json.loads(text)["file"].endswith("format_v2_slave.h5")
+
+
+_WAITS_AT_EXIT = (
+    textwrap.dedent("""
+    import signal, sys, threading, time
+
+    def late():  # a non-daemon thread still working when the command has returned
+        # the signals go to the main thread (a process-directed signal may land on any
+        # thread that does not block it: this one's would not wake the main thread)
+        signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})
+        while threading.main_thread().is_alive():  # until the exit waits for it
+            time.sleep(0.01)
+        sys.__stderr__.write("WAITING\\n")
+        sys.__stderr__.flush()
+        threading.Event().wait()
+
+    threading.Thread(target=late).start()
+""")
+    + _CONSOLE
+)
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
+def test_a_signal_while_the_exit_waits_is_the_signals_exit(sig) -> None:
+    """Ctrl-C or SIGTERM while the fast exit waits for the threads (or the atexit
+    functions): exit 128 + signal and one line, as during the command (was the
+    Interrupted traceback, exit 1)."""
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONUNBUFFERED"}
+    proc = subprocess.Popen(
+        [sys.executable, "-c", _WAITS_AT_EXIT, "--version"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=env,
+        cwd=REPO,
+    )
+    try:
+        assert proc.stderr.readline() == "WAITING\n"
+        proc.send_signal(sig)
+        out, err = proc.communicate(timeout=120)
+    finally:
+        proc.kill()
+    assert proc.returncode == 128 + sig, err
+    assert out.startswith("frfid ")
+    assert "Traceback" not in err and err.strip().splitlines() == [
+        f"frfid: interrupted ({sig.name}); no file was changed by the unfinished step"
+    ]
