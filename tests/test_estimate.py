@@ -470,3 +470,30 @@ def test_a_reused_accumulator_block_starts_from_zero():
     again = estimate_frf(d, u, y, 100.0, settings=settings)
     for name in ("H", "S", "PS", "coherence", "H_std"):
         assert np.array_equal(getattr(again, name), getattr(alone, name)), name
+
+
+def test_an_accumulator_collected_while_the_spares_are_taken_does_not_deadlock():
+    """An accumulator in a reference cycle (a traceback's frames hold one after an error)
+    gives its blocks back whenever the cyclic collector runs, which can be while the same
+    thread holds the spares' lock (the collector runs on an allocation, e.g. inside
+    _give_back's loop): the lock must be reentrant (a plain Lock hung there; hos26)."""
+    import gc
+    import threading
+
+    from frfid.measure import welch
+    from frfid.measure.estimate import welch_accumulator
+
+    acc = welch_accumulator(1, 3, 4096, 100.0, SpectralSettings(nperseg=512))
+    cycle: list = [acc]
+    cycle.append(cycle)  # freed by the cyclic collector only
+    del acc, cycle
+
+    def collect_under_the_lock() -> None:
+        with welch._SPARE_LOCK:
+            gc.collect()  # the finalizer gives the block back in this thread
+
+    t = threading.Thread(target=collect_under_the_lock, daemon=True)
+    t.start()
+    t.join(60)  # returns at once unless it deadlocked
+    assert not t.is_alive(), "deadlock: the accumulator's finalizer waits for the lock"
+    assert welch._SPARE["block"] is not None

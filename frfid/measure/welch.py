@@ -506,7 +506,10 @@ def _kernels(use_numba: bool) -> tuple[Callable, Callable, Callable, Callable]:
 # the next one: blocks of tens of MB, freshly mapped from the system, cost their page
 # faults (several times a memset) on every estimate (glibc maps blocks above 32 MB anew)
 _SPARE: dict[str, np.ndarray | None] = {"block": None, "buffer": None}
-_SPARE_LOCK = threading.Lock()
+# reentrant: an accumulator in a reference cycle is collected (and gives its blocks back)
+# whenever the collector runs, which can be inside _reused or _give_back in the same thread
+# (a plain Lock deadlocked there; hos26)
+_SPARE_LOCK = threading.RLock()
 
 
 def _reused(kind: str, size: int) -> np.ndarray | None:
