@@ -96,12 +96,15 @@ from frfid.simulate.controllers import FilterBank, Models, filter_step, imc_tf
 from frfid.simulate.packed import (
     R_DIAG,
     R_FIXED,
+    R_Q,
     R_RS,
+    R_STATE_OK,
     R_U,
     RD_PENETRATION,
     RD_RATE,
     RD_STARTS,
     RD_VIOLATION,
+    STATE_LIMIT,
     _pack,
     record_size,
     robot_period,
@@ -150,8 +153,8 @@ UNREACHABLE = 3
 
 # a contact force beyond this counts as diverged (the scenario's forces are tens of N)
 MAX_FORCE_N = 1e5
-# a plant state entry beyond this counts as diverged
-MAX_STATE = 1e12
+# a plant state entry beyond this counts as diverged (checked by packed.robot_period)
+MAX_STATE = STATE_LIMIT
 # energy-balance drift (fraction of the energy moved) above which the integration is
 # flagged as too coarse: ode3 at the default 0.5 ms step stays near 1e-5 on the report
 # scenario; 1e-3 means the step is ~5x too long for the plant's fastest modes
@@ -408,41 +411,31 @@ _filter_step = maybe_jit(getattr(filter_step, "py_func", filter_step), inline=Tr
 
 
 @maybe_jit(inline=True, contract=True)
-def _measure(x, C, quant, noise, k, out):
-    n, nx = x.shape
-    for i in range(n):
-        q = 0.0
-        for j in range(nx):
-            q += C[i, j] * x[i, j]
+def _measure(rec, quant, noise, k, out):
+    """Encoder angles: the true angles (the record's q = C x, :mod:`frfid.simulate.packed`)
+    quantised, plus the sensor noise of sample k."""
+    for i in range(3):
+        q = rec[R_Q + i]
         if quant[i] > 0.0:
             q = math.floor(q / quant[i] + 0.5) * quant[i]
         out[i] = q + noise[k, i]
 
 
 @maybe_jit(inline=True, contract=True)
-def _true_angles(x, C, out, k):
+def _true_angles(x, C, rec):
+    """q = C x into the record's R_Q (what a control period leaves there, the same
+    operations: packed._state_part)."""
     n, nx = x.shape
     for i in range(n):
         q = 0.0
         for j in range(nx):
             q += C[i, j] * x[i, j]
-        out[k, i] = q
+        rec[R_Q + i] = q
 
 
 @maybe_jit(inline=True, contract=True)
 def _shift_near(a, ref):
     return a + 2.0 * math.pi * math.floor((ref - a) / (2.0 * math.pi) + 0.5)
-
-
-@maybe_jit(inline=True, contract=True)
-def _finite_small(x, limit):
-    n, nx = x.shape
-    for i in range(n):
-        for j in range(nx):
-            v = x[i, j]
-            if not (abs(v) < limit):
-                return False
-    return True
 
 
 @maybe_jit(inline=True, contract=True)
@@ -634,9 +627,11 @@ def _unpack_state(rec, x):
 
 
 @maybe_jit(inline=True, contract=True)
-def _records_to_state(rec_m, rec_s, rsm, rss, diag):
-    """What the next call needs from the records: the step records and the diagnostics
-    (the states are unpacked after every period)."""
+def _records_to_state(rec_m, rec_s, xm, xs, rsm, rss, diag):
+    """What the next call (or epoch) needs from the records: the states, the step records
+    and the diagnostics."""
+    _unpack_state(rec_m, xm)
+    _unpack_state(rec_s, xs)
     for i in range(RS_SIZE):
         rsm[i] = rec_m[R_RS + i]
         rss[i] = rec_s[R_RS + i]
@@ -670,6 +665,9 @@ def _fresh_start(scratch, master, slave, xm, xs, rsm, rss, diag, env):
           slave.coupling, slave.coulomb, slave.friction_velocity, slave.kin_params, xs,
           rss, env, 1.0 if companion_form(slave.A, slave.B) else 0.0)
     _diag_to_records(diag, rec_m, rec_s)
+    # the angles of the state (a period leaves them in the records: the loop reads them)
+    _true_angles(xm, master.C, rec_m)
+    _true_angles(xs, slave.C, rec_s)
 
 
 @maybe_jit(refcounts=False, contract=True)
@@ -696,10 +694,10 @@ def _kernel(k_start, k_stop, epoch, settings, master, slave, ctrl, signals, stat
     """
     dt, substeps, env_mode, env = settings.dt, settings.substeps, settings.env_mode, settings.env
     holonomic = env_mode == ENV_HOLONOMIC
-    mC, mmodel, mp, msat, mquant = master.C, master.kin_model, master.kin_params, \
-        master.saturation, master.quantisation
-    sC, smodel, sp, ssat, squant = slave.C, slave.kin_model, slave.kin_params, \
-        slave.saturation, slave.quantisation
+    mmodel, mp, msat, mquant = master.kin_model, master.kin_params, master.saturation, \
+        master.quantisation
+    smodel, sp, ssat, squant = slave.kin_model, slave.kin_params, slave.saturation, \
+        slave.quantisation
     selbow = slave.elbow
     fb, fa, fz, fpid, fstate = ctrl.b, ctrl.a, ctrl.z, ctrl.pid, ctrl.pid_state
     q_op, force_d, force_on = signals.q_operator, signals.force_desired, signals.force_on
@@ -735,16 +733,17 @@ def _kernel(k_start, k_stop, epoch, settings, master, slave, ctrl, signals, stat
     for k in range(k_start, k_stop):
         if k == k_epoch:
             if k != k_start:
-                _records_to_state(rec_m, rec_s, rsm, rss, diag)
+                _records_to_state(rec_m, rec_s, xm, xs, rsm, rss, diag)
             _fresh_start(scratch, master, slave, xm, xs, rsm, rss, diag, env)
             k_epoch += epoch
         fm = st[ST_F_M]
         fs = st[ST_F_S]
         am = int(st[ST_TOUCH_M])
         as_ = int(st[ST_TOUCH_S])
-        # record the true state at t_k
-        _true_angles(xm, mC, out_qm, k)
-        _true_angles(xs, sC, out_qs, k)
+        # record the true state at t_k (its angles C x: the records', packed.R_Q)
+        for i in range(3):
+            out_qm[k, i] = rec_m[R_Q + i]
+            out_qs[k, i] = rec_s[R_Q + i]
         out_pm[k, 0], out_pm[k, 1], out_pm[k, 2] = pose_cached(
             mmodel, mp, out_qm[k, 0], out_qm[k, 1], out_qm[k, 2], trig_xm)
         out_ps[k, 0], out_ps[k, 1], out_ps[k, 2] = pose_cached(
@@ -753,8 +752,8 @@ def _kernel(k_start, k_stop, epoch, settings, master, slave, ctrl, signals, stat
         out_fs[k] = fs
         out_contact[k] = (1 if am != 0 else 0) + (2 if as_ != 0 else 0)
         # sensors
-        _measure(xm, mC, mquant, mnoise, k, qm)
-        _measure(xs, sC, squant, snoise, k, qs)
+        _measure(rec_m, mquant, mnoise, k, qm)
+        _measure(rec_s, squant, snoise, k, qs)
         contact_height_cached(mmodel, mp, qm, zero3, jcm, trig_qm)
         contact_height_cached(smodel, sp, qs, zero3, jcs, trig_qs)
         # communication points: M2S (master -> slave) and S2M (slave -> master)
@@ -799,7 +798,7 @@ def _kernel(k_start, k_stop, epoch, settings, master, slave, ctrl, signals, stat
             tau_m[i] = min(max(t, -msat[i]), msat[i])
         # 5. slave controller (the master's pose and force as received)
         if not _slave_set_point(smodel, sp, selbow, m2s_recv, st, trig_ik):
-            _records_to_state(rec_m, rec_s, rsm, rss, diag)
+            _records_to_state(rec_m, rec_s, xm, xs, rsm, rss, diag)
             return UNREACHABLE, k, 0.0
         for i in range(3):
             e_s[i] = st[ST_QREF + i] - qs[i]
@@ -832,20 +831,19 @@ def _kernel(k_start, k_stop, epoch, settings, master, slave, ctrl, signals, stat
             rec_s[R_U + i] = tau_s[i]
         am, fm_end = robot_period(rec_m, h, substeps, mmodel, env_mode, holonomic, am, nxm)
         as_, fs_end = robot_period(rec_s, h, substeps, smodel, env_mode, holonomic, as_, nxs)
-        _unpack_state(rec_m, xm)
-        _unpack_state(rec_s, xs)
-        if not _finite_small(xm, MAX_STATE) or not (abs(fm_end) < MAX_FORCE_N):
-            _records_to_state(rec_m, rec_s, rsm, rss, diag)
+        # the states stay in the records (unpacked into xm, xs by _records_to_state)
+        if rec_m[R_STATE_OK] == 0.0 or not (abs(fm_end) < MAX_FORCE_N):
+            _records_to_state(rec_m, rec_s, xm, xs, rsm, rss, diag)
             return DIVERGED_MASTER, k, fm_end
-        if not _finite_small(xs, MAX_STATE) or not (abs(fs_end) < MAX_FORCE_N):
-            _records_to_state(rec_m, rec_s, rsm, rss, diag)
+        if rec_s[R_STATE_OK] == 0.0 or not (abs(fs_end) < MAX_FORCE_N):
+            _records_to_state(rec_m, rec_s, xm, xs, rsm, rss, diag)
             return DIVERGED_SLAVE, k, fs_end
         st[ST_F_M] = fm_end if fm_end > 0.0 else 0.0
         st[ST_F_S] = fs_end if fs_end > 0.0 else 0.0
         st[ST_TOUCH_M] = am
         st[ST_TOUCH_S] = as_
     if k_stop > k_start:
-        _records_to_state(rec_m, rec_s, rsm, rss, diag)
+        _records_to_state(rec_m, rec_s, xm, xs, rsm, rss, diag)
     return OK, k_stop, 0.0
 
 

@@ -66,9 +66,12 @@ __all__ = [
     "R_DIAG",
     "R_ENV",
     "R_FIXED",
+    "R_Q",
     "R_RS",
+    "R_STATE_OK",
     "R_TRIG",
     "R_U",
+    "STATE_LIMIT",
     "exp_nonpositive",
     "friction",
     "offsets",
@@ -103,7 +106,9 @@ def exp_nonpositive(x):
     r = (x - n * _LN2_128_HI) - n * _LN2_128_LO
     j = n & 127
     p = 1.0 + r * (1.0 + r * (0.5 + r * (1.0 / 6.0 + r * (1.0 / 24.0 + r * (1.0 / 120.0)))))
-    return _EXP_POW2[-(n >> 7)] * _EXP_TABLE[j] * p
+    # -(n >> 7) is in [0, 57] here; the mask (no change to it) shows the compiler that the
+    # index is not negative (no wraparound test)
+    return _EXP_POW2[(-(n >> 7)) & 63] * _EXP_TABLE[j] * p
 
 
 @maybe_jit(inline=True, contract=True)
@@ -113,15 +118,14 @@ def friction(coulomb, inv_vf, qdot):
     coulomb]."""
     if coulomb > 0.0:
         z = qdot * inv_vf
-        if z > TANH_SATURATES:
-            return coulomb
-        if z < -TANH_SATURATES:
-            return -coulomb
+        az = abs(z)
+        if az <= TANH_SATURATES:  # one test on the usual path (NaN fails it)
+            t = exp_nonpositive(-2.0 * az)
+            th = (1.0 - t) / (1.0 + t)
+            return coulomb * th if z >= 0.0 else -coulomb * th
         if z != z:  # a NaN speed (a diverged state): NaN, as tanh; never a table index
             return z
-        t = exp_nonpositive(-2.0 * abs(z))
-        th = (1.0 - t) / (1.0 + t)
-        return coulomb * th if z >= 0.0 else -coulomb * th
+        return coulomb if z > 0.0 else -coulomb
     return 0.0
 
 _impedance_force = maybe_jit(getattr(_environment.impedance_force_solved, "py_func",
@@ -139,7 +143,9 @@ R_VF = 15  # 1 / friction velocity, s/rad
 R_KIN = 16  # kinematic parameters (5), plant.PlantArrays.kin_params
 R_U = 21  # torques held over the period (3), N m (written by the caller)
 R_ENV = 24  # environment (ENV_SIZE entries), layout plant.ENV_*
-R_Q = R_ENV + ENV_SIZE  # scratch: q (3), qdot (3), J_c (3), M J_c (3)
+# scratch: q (3), qdot (3), J_c (3), M J_c (3) of the last evaluation (after a period: q =
+# C x of the end state, the engine's recorded and measured angles)
+R_Q = R_ENV + ENV_SIZE
 R_QD = R_Q + 3
 R_JC = R_Q + 6
 R_MJ = R_Q + 9
@@ -153,7 +159,10 @@ R_DIAG = R_RS + RS_SIZE  # this robot's step diagnostics (RD_*)
 RD_VIOLATION, RD_PENETRATION, RD_STARTS, RD_RATE = 0, 1, 2, 3
 R_GINV = R_DIAG + 4  # 1 / G_i (3), N m s^2/rad: the energy's inertias
 R_MU = R_GINV + 3  # M u (3), N m: the coupled torques, constant over the period
-R_FIXED = R_MU + 3
+R_STATE_OK = R_MU + 3  # 1.0: every state entry finite and below STATE_LIMIT after the period
+R_FIXED = R_STATE_OK + 1
+# a plant state entry beyond this counts as diverged (engine.MAX_STATE)
+STATE_LIMIT = 1e12
 
 
 @maybe_jit(inline=True, contract=True)
@@ -458,6 +467,14 @@ def _period(R, h, substeps, model, env_mode, holonomic, active, nx):
             R[R_DIAG + RD_RATE] = max(R[R_DIAG + RD_RATE], abs(cdot))
         R[R_DIAG + RD_PENETRATION] = max(R[R_DIAG + RD_PENETRATION], -c)
         active = touching
+    # the divergence check of the state (the engine's, here where the state order is a
+    # constant and the loop unrolled): NaN fails it too
+    ox = offsets(nx)[0]
+    ok = 1.0
+    for at in range(N * nx):
+        if not (abs(R[ox + at]) < STATE_LIMIT):
+            ok = 0.0
+    R[R_STATE_OK] = ok
     return active, F_end
 
 
@@ -469,7 +486,10 @@ def robot_period(R, h, substeps, model, env_mode, holonomic, active, nx):
     ----------
     R : ndarray, shape (>= record_size(nx),)
         The robot's record (:func:`pack_robot`), the torques at ``R[R_U:R_U + 3]`` (N m);
-        state, stages, step record and diagnostics advanced in place.
+        state, stages, step record and diagnostics advanced in place; after the period
+        ``R[R_Q:R_Q + 3]`` holds the joint angles C x of the end state (rad) and
+        ``R[R_STATE_OK]`` 1.0 when every state entry is finite and below
+        :data:`STATE_LIMIT` in magnitude, else 0.0.
     h : float
         Step, s.
     substeps : int
