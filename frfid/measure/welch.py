@@ -19,9 +19,12 @@ one contiguous stream per block, in L2 while a batch is summed into it). Nothing
 rearranged afterwards: the estimate (:meth:`WelchAccumulator.estimate_lines`) is one
 compiled pass over that layout, line by line (S, its inverse, H, coherence and the
 H_std quadratic forms of a line from that line's sums). How many segments go into one
-``rfft`` call is chosen from the size of the L2 cache (read from ``/sys``), so it does not
-collapse when there are more channels or experiments; memory is bounded by that buffer
-and the accumulator, whatever the record length.
+``rfft`` call is chosen from the sizes of the L2 and L3 caches (read from ``/sys``): the
+batch's spectra fill half of the L3 cache, so that each pass over the sums (one per
+batch) serves many segments when the sums outgrow the caches, and it does not collapse
+when there are more channels or experiments; the products kernel splits the batch into
+planes of a few segments that stay in L2 with the block's sums. Memory is bounded by
+that buffer and the accumulator, whatever the record length.
 
 The kernels are hand-written with numba because neither numpy nor scipy has a fused
 "segment, detrend, window" step, a batched Hermitian outer-product sum over a stack of
@@ -50,21 +53,28 @@ from frfid.jitcache import compiled
 __all__ = ["WelchAccumulator", "fft_workers", "product_block", "segment_batch"]
 
 DEFAULT_L2_BYTES = 1 << 20  # when /sys does not say
+DEFAULT_L3_BYTES = 8 << 20
 FFT_BUFFER_L2_MULTIPLE = 8  # samples per rfft call: this many L2 caches of float64
 # lines per block of the products and the sums' layout (product_block): a power of two,
 # at most this many, with the block's planes and sums in half of the L2 cache
 PRODUCT_BLOCK_MAX = 512
+PRODUCT_BLOCK_SKEW = 8  # product_block: a power of two less this many lines
+PRODUCT_SEGMENTS = 4  # segments per pass of the products' planes (their scratch's depth)
 WINDOW_TILE = 64  # sample rows per tile of _window_segments' copy (64 x c doubles: in L1)
 
 
-@lru_cache(maxsize=1)
-def _l2_cache_bytes() -> int:
-    """Size of the (first) unified level-2 cache, bytes (Linux /sys; else 1 MiB)."""
+@lru_cache(maxsize=4)
+def _cache_bytes(level: int, default: int) -> int:
+    """Size of the (first) unified or data cache of ``level``, bytes (Linux /sys; else
+    ``default``)."""
     base = "/sys/devices/system/cpu/cpu0/cache"
     try:
         for name in sorted(os.listdir(base)):
             with open(os.path.join(base, name, "level")) as fh:
-                if fh.read().strip() != "2":
+                if fh.read().strip() != str(level):
+                    continue
+            with open(os.path.join(base, name, "type")) as fh:
+                if fh.read().strip() == "Instruction":
                     continue
             with open(os.path.join(base, name, "size")) as fh:
                 text = fh.read().strip().upper()
@@ -72,14 +82,27 @@ def _l2_cache_bytes() -> int:
             return int(text.rstrip("KM")) * mult
     except (OSError, ValueError):
         pass
-    return DEFAULT_L2_BYTES
+    return default
+
+
+def _l2_cache_bytes() -> int:
+    """Size of the (first) unified level-2 cache, bytes (Linux /sys; else 1 MiB)."""
+    return _cache_bytes(2, DEFAULT_L2_BYTES)
+
+
+def _l3_cache_bytes() -> int:
+    """Size of the last-level (level-3) cache, bytes (Linux /sys; else 8 MiB)."""
+    return _cache_bytes(3, DEFAULT_L3_BYTES)
 
 
 def product_block(n_channels: int, n_pairs: int, n_seg: int) -> int:
     """Lines per block of the pair products (and of the sums' layout): the largest power of
     two, 16 to ``PRODUCT_BLOCK_MAX``, whose working set (each pair's real and imaginary
     sums and every channel's planes of ``n_seg`` segments, float64) fits in half of the L2
-    cache, so it follows the cache as the channels and pairs grow.
+    cache, so it follows the cache as the channels and pairs grow; less
+    ``PRODUCT_BLOCK_SKEW`` lines, so that the rows of the sums and of the planes (the
+    block's lines each) are not a power of two bytes apart (rows 4 KiB apart alias in the
+    load/store unit's address check: the kernel ran ~10 % slower).
 
     Examples
     --------
@@ -90,23 +113,28 @@ def product_block(n_channels: int, n_pairs: int, n_seg: int) -> int:
     block = PRODUCT_BLOCK_MAX
     while block > 16 and block * per_line > _l2_cache_bytes() // 2:
         block //= 2
-    return block
+    return block - PRODUCT_BLOCK_SKEW
 
 
 def segment_batch(n_channels: int, nperseg: int) -> int:
     """Segments of all ``n_channels`` transformed per ``rfft`` call (at least 1).
 
-    The buffer holds ``FFT_BUFFER_L2_MULTIPLE`` L2 caches of float64 samples: large enough
-    that the per-call overhead is negligible, small enough that the allocator reuses the
-    block and the products kernel finds the spectra still in the last-level cache.
+    Each batch's products pass reads and writes the experiment's sums once (block by
+    block, :func:`_add_products`), and those sums outgrow the caches with the channels
+    (76 pairs x 8193 lines: 10 MB an experiment at 6 experiments), so the batch is as
+    large as the last-level cache allows: its spectra (``n_channels`` x ``nperseg / 2 + 1``
+    complex) in half of the L3 cache, where the products read them back. At least the
+    ``FFT_BUFFER_L2_MULTIPLE`` L2 caches of float64 samples of the time-domain buffer
+    (small channel counts: large enough that the per-call overhead is negligible).
 
     Examples
     --------
     >>> segment_batch(7, 16384) >= 1
     True
     """
-    budget = FFT_BUFFER_L2_MULTIPLE * _l2_cache_bytes() // 8
-    return max(1, budget // max(1, n_channels * nperseg))
+    by_l2 = FFT_BUFFER_L2_MULTIPLE * _l2_cache_bytes() // 8 // max(1, n_channels * nperseg)
+    by_l3 = _l3_cache_bytes() // 2 // max(1, 16 * n_channels * (nperseg // 2 + 1))
+    return max(1, by_l2, by_l3)
 
 
 def fft_workers() -> int:
@@ -249,64 +277,72 @@ def _add_products(Xf, xp, acc, pa, pb, ib0, ib1):  # pragma: no cover - both pat
     pairs; acc (n_blocks, P, 2, B) float64: per block of lines, each
     pair's real and imaginary sums, contiguous (the block's accumulator is read and written
     once per call, as one stream, and stays in L2 while it is summed into); pa/pb (P,)
-    int64. The block's spectra are first split into real and imaginary planes (which
-    vectorise) in the scratch xp (C, >= K, 2, B) float64 (one per thread:
-    the kernel allocates nothing). Runs of four consecutive pairs with the same channel a
-    (the wanted pairs come in row order) are summed in one loop that loads ``X_a`` once for
-    the four products; each sum is the same sequence of operations as for a single pair.
-    Blocks are independent: any split of ``[ib0, ib1)`` between calls gives the same bits.
+    int64. The block's spectra are split into real and imaginary planes (which
+    vectorise) in the scratch xp (C, Ks, 2, B) float64 (one per thread:
+    the kernel allocates nothing), ``Ks`` segments at a time: the block's sums stay in L2
+    for all K segments of the call however many there are (one pass over the sums per
+    call: the batch can be large when the sums do not fit in the caches), while the
+    planes of Ks segments stay in L2 too. Runs of four consecutive pairs with the same
+    channel a (the wanted pairs come in row order) are summed in one loop that loads
+    ``X_a`` once for the four products; each sum is the same sequence of operations as
+    for a single pair, segment after segment in order, so any split of the segments
+    between calls or sub-batches gives the same bits. Blocks are independent: any split
+    of ``[ib0, ib1)`` between calls gives the same bits.
     """
-    n_ch, n_seg, n2f = Xf.shape
+    n_ch, n_all, n2f = Xf.shape
     n_f = n2f // 2
     n_pair = pa.shape[0]
     block = acc.shape[3]
+    n_sub = xp.shape[1]
     for ib in range(ib0, ib1):
         f0 = ib * block
         nb = min(n_f, f0 + block) - f0
-        for a in range(n_ch):
-            for k in range(n_seg):
-                src = Xf[a, k, 2 * f0 : 2 * (f0 + nb)]
-                re = xp[a, k, 0]
-                im = xp[a, k, 1]
-                for j in range(nb):
-                    re[j] = src[2 * j]
-                    im[j] = src[2 * j + 1]
         g = acc[ib]
-        p = 0
-        while p < n_pair:
-            a = pa[p]
-            q = p + 1
-            while q < n_pair and q - p < 4 and pa[q] == a:
-                q += 1
-            if q - p == 4:
-                b0, b1, b2, b3 = pb[p], pb[p + 1], pb[p + 2], pb[p + 3]
+        for s0 in range(0, n_all, n_sub):
+            n_seg = min(n_all, s0 + n_sub) - s0
+            for a in range(n_ch):
                 for k in range(n_seg):
+                    src = Xf[a, s0 + k, 2 * f0 : 2 * (f0 + nb)]
+                    re = xp[a, k, 0]
+                    im = xp[a, k, 1]
                     for j in range(nb):
-                        ar = xp[a, k, 0, j]
-                        ai = xp[a, k, 1, j]
-                        r, i = xp[b0, k, 0, j], xp[b0, k, 1, j]
-                        g[p, 0, j] += ar * r + ai * i
-                        g[p, 1, j] += ai * r - ar * i
-                        r, i = xp[b1, k, 0, j], xp[b1, k, 1, j]
-                        g[p + 1, 0, j] += ar * r + ai * i
-                        g[p + 1, 1, j] += ai * r - ar * i
-                        r, i = xp[b2, k, 0, j], xp[b2, k, 1, j]
-                        g[p + 2, 0, j] += ar * r + ai * i
-                        g[p + 2, 1, j] += ai * r - ar * i
-                        r, i = xp[b3, k, 0, j], xp[b3, k, 1, j]
-                        g[p + 3, 0, j] += ar * r + ai * i
-                        g[p + 3, 1, j] += ai * r - ar * i
-            else:
-                for s in range(p, q):
-                    b = pb[s]
+                        re[j] = src[2 * j]
+                        im[j] = src[2 * j + 1]
+            p = 0
+            while p < n_pair:
+                a = pa[p]
+                q = p + 1
+                while q < n_pair and q - p < 4 and pa[q] == a:
+                    q += 1
+                if q - p == 4:
+                    b0, b1, b2, b3 = pb[p], pb[p + 1], pb[p + 2], pb[p + 3]
                     for k in range(n_seg):
                         for j in range(nb):
                             ar = xp[a, k, 0, j]
                             ai = xp[a, k, 1, j]
-                            r, i = xp[b, k, 0, j], xp[b, k, 1, j]
-                            g[s, 0, j] += ar * r + ai * i
-                            g[s, 1, j] += ai * r - ar * i
-            p = q
+                            r, i = xp[b0, k, 0, j], xp[b0, k, 1, j]
+                            g[p, 0, j] += ar * r + ai * i
+                            g[p, 1, j] += ai * r - ar * i
+                            r, i = xp[b1, k, 0, j], xp[b1, k, 1, j]
+                            g[p + 1, 0, j] += ar * r + ai * i
+                            g[p + 1, 1, j] += ai * r - ar * i
+                            r, i = xp[b2, k, 0, j], xp[b2, k, 1, j]
+                            g[p + 2, 0, j] += ar * r + ai * i
+                            g[p + 2, 1, j] += ai * r - ar * i
+                            r, i = xp[b3, k, 0, j], xp[b3, k, 1, j]
+                            g[p + 3, 0, j] += ar * r + ai * i
+                            g[p + 3, 1, j] += ai * r - ar * i
+                else:
+                    for s in range(p, q):
+                        b = pb[s]
+                        for k in range(n_seg):
+                            for j in range(nb):
+                                ar = xp[a, k, 0, j]
+                                ai = xp[a, k, 1, j]
+                                r, i = xp[b, k, 0, j], xp[b, k, 1, j]
+                                g[s, 0, j] += ar * r + ai * i
+                                g[s, 1, j] += ai * r - ar * i
+                p = q
 
 
 def _flush(acc, pa, pb, sums):  # pragma: no cover - both paths
@@ -610,7 +646,8 @@ class WelchAccumulator:
         self._pa = np.ascontiguousarray(pa, dtype=np.int64)
         self._pb = np.ascontiguousarray(pb, dtype=np.int64)
         self._batch = segment_batch(self.n_channels, m)
-        self._block = product_block(self.n_channels, pa.size, self._batch)
+        self._sub = min(self._batch, PRODUCT_SEGMENTS)  # the planes' segments (see _planes)
+        self._block = product_block(self.n_channels, pa.size, self._sub)
         self._n_blocks = -(-self.n_f // self._block)
         # the sums, per experiment in blocks of lines: (n_exp, n_blocks, P, 2, block)
         self._acc = _zeroed_sums((self.n_exp, self._n_blocks, pa.size, 2, self._block))
@@ -747,9 +784,9 @@ class WelchAccumulator:
               if hi > lo], threads)
 
     def _planes(self, threads: int) -> np.ndarray:
-        """The products kernel's scratch, one (C, batch, 2, block) per thread."""
+        """The products kernel's scratch, one (C, PRODUCT_SEGMENTS, 2, block) per thread."""
         if self._xp is None or self._xp.shape[0] < threads:
-            self._xp = np.empty((threads, self.n_channels, self._batch, 2, self._block))
+            self._xp = np.empty((threads, self.n_channels, self._sub, 2, self._block))
         return self._xp
 
     def upper_sums(self) -> np.ndarray:
