@@ -39,6 +39,7 @@ import numpy as np
 from scipy import fft as sp_fft
 from scipy import signal
 
+from frfid.measure import welch
 from frfid.measure.estimate import (
     SpectralSettings,
     cross_spectra,
@@ -46,7 +47,7 @@ from frfid.measure.estimate import (
     frf_from_accumulator,
     welch_accumulator,
 )
-from frfid.measure.welch import fft_workers, segment_batch
+from frfid.measure.welch import fft_workers
 
 FS = 4000.0
 SETTINGS = SpectralSettings()
@@ -77,20 +78,31 @@ def controller(freq_hz: np.ndarray, n: int) -> np.ndarray:
 
 
 def limit_pass(xs: np.ndarray, repeat: int = 1) -> None:
-    """Read every sample once and rfft every windowed segment (the same segments)."""
+    """Read every sample once and rfft every windowed segment (the same segments): each
+    batch of segments windowed into one reused buffer (as frfid's window step writes its
+    buffer: no fresh pages per batch), then one ``scipy.fft.rfft`` call on it with frfid's
+    FFT threads. The batch is :func:`limit_batch` (its own, not frfid's)."""
     n_exp, n_ch, n = xs.shape
     nper = SETTINGS.resolved_nperseg(n, FS)
     step = SETTINGS.step(nper)
     win = signal.get_window(SETTINGS.window, nper)
     segs = np.lib.stride_tricks.sliding_window_view(xs, nper, axis=-1)[..., ::step, :]
-    batch = segment_batch(n_ch, nper)
+    batch = limit_batch(n_ch, nper)
+    buf = np.empty((n_ch, batch, nper))
     workers = fft_workers()
     for _ in range(repeat):
         for e in range(n_exp):
             for k0 in range(0, segs.shape[2], batch):
                 part = segs[e, :, k0 : k0 + batch]
-                buf = np.multiply(part, win)
-                sp_fft.rfft(buf, axis=-1, workers=workers, overwrite_x=True)
+                out = np.multiply(part, win, out=buf[:, : part.shape[1]])
+                sp_fft.rfft(out, axis=-1, workers=workers, overwrite_x=True)
+
+
+def limit_batch(n_ch: int, nperseg: int) -> int:
+    """Segments per rfft call of the limit: a buffer of 8 L2 caches of samples (at least
+    one segment), the batch frfid used up to stop 25 (its rfft calls' overhead negligible,
+    buffer and spectra in the last-level cache)."""
+    return max(1, 8 * welch._l2_cache_bytes() // 8 // (n_ch * nperseg))
 
 
 def needed_pairs(n_in: int, n_out: int) -> list[tuple[int, int]]:
