@@ -17,7 +17,9 @@ outputs y (drifting, like joint angles) at 4 kHz, seed 0; the default settings (
   ``einsum``) for reference;
 - the limit: reading every sample once and one windowed ``rfft`` pass over the same
   segments (channel-major contiguous copies of the data made beforehand, so the limit
-  does not even pay for frfid's strided reads).
+  does not even pay for frfid's strided reads; each batch windowed into one reused
+  buffer; the faster of one segment per ``rfft`` call and 8 L2 caches of samples per
+  call, timed in the same rounds).
 
 Scaling: the ratio to the limit from 1 to 6 experiments (3 to 13 channels) and from 100 s
 to 3000 s records. Records longer than 100 s are streamed through
@@ -77,17 +79,19 @@ def controller(freq_hz: np.ndarray, n: int) -> np.ndarray:
     return np.ones((n, freq_hz.size), complex) * (2.0 + 1j)
 
 
-def limit_pass(xs: np.ndarray, repeat: int = 1) -> None:
+def limit_pass(xs: np.ndarray, repeat: int = 1, batch: int | None = None) -> None:
     """Read every sample once and rfft every windowed segment (the same segments): each
     batch of segments windowed into one reused buffer (as frfid's window step writes its
     buffer: no fresh pages per batch), then one ``scipy.fft.rfft`` call on it with frfid's
-    FFT threads. The batch is :func:`limit_batch` (its own, not frfid's)."""
+    FFT threads. The batch: ``batch`` segments, default :func:`limit_batch` (its own, not
+    frfid's); the benchmark times 1 and the default and takes the faster
+    (:func:`limit_times`)."""
     n_exp, n_ch, n = xs.shape
     nper = SETTINGS.resolved_nperseg(n, FS)
     step = SETTINGS.step(nper)
     win = signal.get_window(SETTINGS.window, nper)
     segs = np.lib.stride_tricks.sliding_window_view(xs, nper, axis=-1)[..., ::step, :]
-    batch = limit_batch(n_ch, nper)
+    batch = limit_batch(n_ch, nper) if batch is None else batch
     buf = np.empty((n_ch, batch, nper))
     workers = fft_workers()
     for _ in range(repeat):
@@ -103,6 +107,12 @@ def limit_batch(n_ch: int, nperseg: int) -> int:
     one segment), the batch frfid used up to stop 25 (its rfft calls' overhead negligible,
     buffer and spectra in the last-level cache)."""
     return max(1, 8 * welch._l2_cache_bytes() // 8 // (n_ch * nperseg))
+
+
+def limit_times(t: dict[str, float], *names: str) -> float:
+    """The limit's time: the faster of its two batchings (``name`` one segment per rfft
+    call, ``name + "_1"``), medians of the same rounds; each of ``names`` is one run."""
+    return float(np.median([min(t[n], t[n + "_1"]) for n in names]))
 
 
 def needed_pairs(n_in: int, n_out: int) -> list[tuple[int, int]]:
@@ -168,6 +178,7 @@ def headline(rows: list) -> None:
     estimate_frf(d, u, y, FS, controller_frf=ctrl)  # compile / load the kernels
     t = interleaved({
         "limit": lambda: limit_pass(xs),
+        "limit_1": lambda: limit_pass(xs, batch=1),
         "frfid": lambda: estimate_frf(d, u, y, FS, controller_frf=ctrl),
     }, 5)
     ref: list[np.ndarray] = []
@@ -175,10 +186,11 @@ def headline(rows: list) -> None:
         "scipy": lambda: ref.append(scipy_csd(xs, pairs)),
         "numpy": lambda: numpy_straightforward(xs),
         "limit2": lambda: limit_pass(xs),
+        "limit2_1": lambda: limit_pass(xs, batch=1),
         "frfid2": lambda: estimate_frf(d, u, y, FS, controller_frf=ctrl),
     }, 1))
     t_f = float(np.median([t["frfid"], t["frfid2"]]))
-    t_l = float(np.median([t["limit"], t["limit2"]]))
+    t_l = limit_times(t, "limit", "limit2")
     _, G, _, _ = cross_spectra(xs, FS, SETTINGS)
     G_ref = ref[-1]
     err = max(
@@ -215,8 +227,10 @@ def scaling(rows: list, quick: bool) -> None:
         frfid_stream(d, u, y, 1)
         t = interleaved({
             "limit": lambda xs=xs, r=repeat: limit_pass(xs, r),
+            "limit_1": lambda xs=xs, r=repeat: limit_pass(xs, r, batch=1),
             "frfid": lambda d=d, u=u, y=y, r=repeat: frfid_stream(d, u, y, r),
         }, rounds)
+        t["limit"] = limit_times(t, "limit")
         ratio = t["frfid"] / t["limit"]
         ratios.append(ratio)
         print(f"  {n_exp:3d}  {xs.shape[1]:8d}  {dur:8d}  {n * repeat:9d}  {t['frfid']:9.3f}"
