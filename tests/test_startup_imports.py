@@ -26,10 +26,8 @@ NOT_ON_MEASURE_PATH = {
 #: Every scipy subpackage ``frfid measure --robot slave`` may load, and why.
 MEASURE_SCIPY = {
     "scipy._lib",  # scipy's own helpers, loaded by every subpackage
-    "scipy.fft",  # Welch: the batched rfft
     "scipy.linalg",  # the rig model: matrix exponential of the plant (zero-order hold)
-    "scipy.special",  # loaded by scipy.fft (its fftlog part)
-}
+}  # (Welch's rfft is numpy's since stop 26: scipy.fft and its scipy.special are not loaded)
 
 _DUMP = """
 import atexit, json, sys

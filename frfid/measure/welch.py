@@ -11,7 +11,10 @@ Per chunk the work is the physical minimum plus a small constant: each segment i
 once by a compiled kernel that removes its mean or least-squares line and windows it into
 a buffer (one pass over the segment; the detrend needs a second pass over the same
 segment, which is in the L2 cache, and the input checks are sums in that pass), one
-batched ``scipy.fft.rfft`` of the buffer, and a compiled kernel that adds ``X_a X_b^*``
+batched ``numpy.fft.rfft`` of the buffer into a reused spectra buffer (its rows shared
+among the FFT threads; numpy's pocketfft, the same bits as ``scipy.fft.rfft``, and
+``scipy.fft`` with its ``scipy.special`` is then not imported on the measure path: ~0.1 s
+of start-up), and a compiled kernel that adds ``X_a X_b^*``
 for every channel pair ``a <= b`` into the accumulator, blocked over lines (each block's
 spectra split into real and imaginary planes, which vectorise, and summed over the
 segments straight into that block's part of the sums, which are laid out block by block:
@@ -46,7 +49,6 @@ from concurrent.futures import ThreadPoolExecutor
 from functools import cache, lru_cache
 
 import numpy as np
-from scipy import fft as sp_fft
 
 from frfid.jitcache import compiled
 
@@ -138,8 +140,8 @@ def segment_batch(n_channels: int, nperseg: int) -> int:
 
 
 def fft_workers() -> int:
-    """Threads for ``scipy.fft`` and the Welch kernels (``FRFID_FFT_WORKERS``, default:
-    every core)."""
+    """Threads for the FFTs (Welch's rfft rows, ``scipy.fft``'s workers in the local
+    methods) and the Welch kernels (``FRFID_FFT_WORKERS``, default: every core)."""
     value = os.environ.get("FRFID_FFT_WORKERS", "")
     if value.strip().isdigit() and int(value) > 0:
         return int(value)
@@ -195,6 +197,13 @@ def _run(tasks: list[list[tuple]], threads: int) -> None:
     finally:
         for f in futures:
             f.result()
+
+
+def _rfft_rows(rows: np.ndarray, out: np.ndarray) -> None:
+    """``out = rfft(rows)`` along the last axis (numpy's pocketfft, the same transform and
+    the same bits as ``scipy.fft.rfft``; it releases the GIL, so the calls of
+    :func:`_run` run at the same time), written into ``out``."""
+    np.fft.rfft(rows, axis=-1, out=out)
 
 
 # --------------------------------------------------------------------------- kernels
@@ -541,7 +550,7 @@ def _kernels(use_numba: bool) -> tuple[Callable, Callable, Callable, Callable]:
 # the sums' block and the rfft input buffer of the last accumulator collected, kept for
 # the next one: blocks of tens of MB, freshly mapped from the system, cost their page
 # faults (several times a memset) on every estimate (glibc maps blocks above 32 MB anew)
-_SPARE: dict[str, np.ndarray | None] = {"block": None, "buffer": None}
+_SPARE: dict[str, np.ndarray | None] = {"block": None, "buffer": None, "spectra": None}
 # reentrant: an accumulator in a reference cycle is collected (and gives its blocks back)
 # whenever the collector runs, which can be inside _reused or _give_back in the same thread
 # (a plain Lock deadlocked there; hos26)
@@ -653,7 +662,9 @@ class WelchAccumulator:
         self._acc = _zeroed_sums((self.n_exp, self._n_blocks, pa.size, 2, self._block))
         self._workers = fft_workers()
         self._flat: np.ndarray | None = None  # the rfft input buffer (see _buffer)
-        self._blocks = {"block": self._acc, "buffer": None}  # given back when collected
+        self._spec: np.ndarray | None = None  # the rfft output buffer (see _spectra)
+        # given back when collected
+        self._blocks = {"block": self._acc, "buffer": None, "spectra": None}
         weakref.finalize(self, _give_back, self._blocks)
         self._xp: np.ndarray | None = None  # the products' scratch planes (see _planes)
 
@@ -715,7 +726,7 @@ class WelchAccumulator:
         out = cls.__new__(cls)
         out.__dict__.update(first.__dict__)
         out.n_exp = sum(a.n_exp for a in accs)
-        out._flat = out._xp = None  # its own buffers, not the first one's
+        out._flat = out._spec = out._xp = None  # its own buffers, not the first one's
         out._blocks = {}
         for name in ("_acc", "_ref", "_spread", "_bad", "_carry"):
             setattr(out, name, np.concatenate([getattr(a, name) for a in accs], axis=0))
@@ -774,7 +785,13 @@ class WelchAccumulator:
         if checks.size:
             self._spread[e] += checks[:, 0].sum(axis=0)
             self._bad[e] += checks[:, 1].sum(axis=0)
-        X = sp_fft.rfft(buf, axis=-1, workers=self._workers, overwrite_x=True)
+        X = self._spectra(starts.size)
+        rows, spec = buf.reshape(-1, self.nperseg), X.reshape(-1, self.n_f)
+        n_r = min(self._workers, rows.shape[0])  # the FFT's threads (FRFID_FFT_WORKERS)
+        cuts = [t * rows.shape[0] // n_r for t in range(n_r + 1)]
+        _run([[(_rfft_rows, rows[lo:hi], spec[lo:hi])]
+              for lo, hi in zip(cuts[:-1], cuts[1:], strict=True)],
+             n_r if _FEEDS.active == 1 else 1)
         Xf = X.view(np.float64)
         edges = [t * self._n_blocks // threads for t in range(threads + 1)]
         xp = self._planes(threads)
@@ -811,6 +828,17 @@ class WelchAccumulator:
             self._blocks["buffer"] = self._flat
         return self._flat[: self.n_channels * n_seg * self.nperseg].reshape(
             self.n_channels, n_seg, self.nperseg)
+
+    def _spectra(self, n_seg: int) -> np.ndarray:
+        """The (C, n_seg, F) complex rfft output buffer, contiguous, reused like
+        :meth:`_buffer` (numpy's rfft writes into it: no fresh array per batch)."""
+        size = 2 * self.n_channels * self._batch * self.n_f
+        if self._spec is None or self._spec.size != size:
+            self._spec = _reused("spectra", size)
+            self._spec = np.empty(size) if self._spec is None else self._spec
+            self._blocks["spectra"] = self._spec
+        return self._spec[: 2 * self.n_channels * n_seg * self.n_f].view(np.complex128).reshape(
+            self.n_channels, n_seg, self.n_f)
 
     def estimate_lines(
         self, n_in: int, order: np.ndarray, first_line: int, n_eff: float
