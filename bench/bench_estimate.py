@@ -18,8 +18,9 @@ outputs y (drifting, like joint angles) at 4 kHz, seed 0; the default settings (
 - the limit: reading every sample once and one windowed ``rfft`` pass over the same
   segments (channel-major contiguous copies of the data made beforehand, so the limit
   does not even pay for frfid's strided reads; each batch windowed into one reused
-  buffer; the faster of one segment per ``rfft`` call and 8 L2 caches of samples per
-  call, timed in the same rounds).
+  buffer; the fastest of scipy's rfft with 8 L2 caches of samples per call, the same
+  with one segment per call, and numpy's rfft into a reused spectra buffer (frfid's
+  way), timed in the same rounds).
 
 Scaling: the ratio to the limit from 1 to 6 experiments (3 to 13 channels) and from 100 s
 to 3000 s records. Records longer than 100 s are streamed through
@@ -79,12 +80,15 @@ def controller(freq_hz: np.ndarray, n: int) -> np.ndarray:
     return np.ones((n, freq_hz.size), complex) * (2.0 + 1j)
 
 
-def limit_pass(xs: np.ndarray, repeat: int = 1, batch: int | None = None) -> None:
+def limit_pass(xs: np.ndarray, repeat: int = 1, batch: int | None = None,
+               fft: str = "scipy") -> None:
     """Read every sample once and rfft every windowed segment (the same segments): each
     batch of segments windowed into one reused buffer (as frfid's window step writes its
-    buffer: no fresh pages per batch), then one ``scipy.fft.rfft`` call on it with frfid's
-    FFT threads. The batch: ``batch`` segments, default :func:`limit_batch` (its own, not
-    frfid's); the benchmark times 1 and the default and takes the faster
+    buffer: no fresh pages per batch), then its rfft with frfid's FFT threads:
+    ``fft="scipy"``: one ``scipy.fft.rfft`` call (``workers``); ``"numpy"``: frfid's own
+    way, ``numpy.fft.rfft`` of the buffer's rows into one reused spectra buffer, the rows
+    shared among the threads. The batch: ``batch`` segments, default :func:`limit_batch`
+    (its own, not frfid's). The benchmark times three of these and takes the fastest
     (:func:`limit_times`)."""
     n_exp, n_ch, n = xs.shape
     nper = SETTINGS.resolved_nperseg(n, FS)
@@ -93,13 +97,24 @@ def limit_pass(xs: np.ndarray, repeat: int = 1, batch: int | None = None) -> Non
     segs = np.lib.stride_tricks.sliding_window_view(xs, nper, axis=-1)[..., ::step, :]
     batch = limit_batch(n_ch, nper) if batch is None else batch
     buf = np.empty((n_ch, batch, nper))
+    spec = np.empty((n_ch * batch, nper // 2 + 1), complex) if fft == "numpy" else None
     workers = fft_workers()
+    pool = welch._thread_pool(workers - 1) if workers > 1 else None
     for _ in range(repeat):
         for e in range(n_exp):
             for k0 in range(0, segs.shape[2], batch):
                 part = segs[e, :, k0 : k0 + batch]
                 out = np.multiply(part, win, out=buf[:, : part.shape[1]])
-                sp_fft.rfft(out, axis=-1, workers=workers, overwrite_x=True)
+                if spec is None:
+                    sp_fft.rfft(out, axis=-1, workers=workers, overwrite_x=True)
+                    continue
+                rows = out.reshape(-1, nper)
+                cuts = [t * rows.shape[0] // workers for t in range(workers + 1)]
+                jobs = [pool.submit(np.fft.rfft, rows[lo:hi], axis=-1, out=spec[lo:hi])
+                        for lo, hi in zip(cuts[1:-1], cuts[2:], strict=True)] if pool else []
+                np.fft.rfft(rows[: cuts[1]], axis=-1, out=spec[: cuts[1]])
+                for j in jobs:
+                    j.result()
 
 
 def limit_batch(n_ch: int, nperseg: int) -> int:
@@ -110,9 +125,19 @@ def limit_batch(n_ch: int, nperseg: int) -> int:
 
 
 def limit_times(t: dict[str, float], *names: str) -> float:
-    """The limit's time: the faster of its two batchings (``name`` one segment per rfft
-    call, ``name + "_1"``), medians of the same rounds; each of ``names`` is one run."""
-    return float(np.median([min(t[n], t[n + "_1"]) for n in names]))
+    """The limit's time: the fastest of its three ways (``name``: scipy's rfft, the default
+    batch; ``name + "_1"``: one segment per call; ``name + "_np"``: numpy's rfft into a
+    reused buffer, as frfid), medians of the same rounds; each of ``names`` is one run."""
+    return float(np.median([min(t[n], t[n + "_1"], t[n + "_np"]) for n in names]))
+
+
+def limit_funcs(name: str, xs: np.ndarray, repeat: int = 1) -> dict:
+    """The three timed ways of the limit, keyed as :func:`limit_times` reads them."""
+    return {
+        name: lambda: limit_pass(xs, repeat),
+        name + "_1": lambda: limit_pass(xs, repeat, batch=1),
+        name + "_np": lambda: limit_pass(xs, repeat, fft="numpy"),
+    }
 
 
 def needed_pairs(n_in: int, n_out: int) -> list[tuple[int, int]]:
@@ -177,16 +202,14 @@ def headline(rows: list) -> None:
     ctrl = lambda f: controller(f, n_exp)  # noqa: E731
     estimate_frf(d, u, y, FS, controller_frf=ctrl)  # compile / load the kernels
     t = interleaved({
-        "limit": lambda: limit_pass(xs),
-        "limit_1": lambda: limit_pass(xs, batch=1),
+        **limit_funcs("limit", xs),
         "frfid": lambda: estimate_frf(d, u, y, FS, controller_frf=ctrl),
     }, 5)
     ref: list[np.ndarray] = []
     t.update(interleaved({
         "scipy": lambda: ref.append(scipy_csd(xs, pairs)),
         "numpy": lambda: numpy_straightforward(xs),
-        "limit2": lambda: limit_pass(xs),
-        "limit2_1": lambda: limit_pass(xs, batch=1),
+        **limit_funcs("limit2", xs),
         "frfid2": lambda: estimate_frf(d, u, y, FS, controller_frf=ctrl),
     }, 1))
     t_f = float(np.median([t["frfid"], t["frfid2"]]))
@@ -226,8 +249,7 @@ def scaling(rows: list, quick: bool) -> None:
         xs = channel_major(d, u, y)
         frfid_stream(d, u, y, 1)
         t = interleaved({
-            "limit": lambda xs=xs, r=repeat: limit_pass(xs, r),
-            "limit_1": lambda xs=xs, r=repeat: limit_pass(xs, r, batch=1),
+            **limit_funcs("limit", xs, repeat),
             "frfid": lambda d=d, u=u, y=y, r=repeat: frfid_stream(d, u, y, r),
         }, rounds)
         t["limit"] = limit_times(t, "limit")
