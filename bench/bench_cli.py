@@ -111,7 +111,7 @@ def main(argv: list[str] | None = None) -> list[dict]:
 PREVIOUS = "53ce868"  # main before stop 23's start-up work (issue 15 item 4)
 # every module `frfid measure --robot` imports (its import floor: the row "imports")
 MEASURE_IMPORTS = ("import frfid_cli.app, frfid_cli.measure, frfid.workflow.measure, "
-                   "typer._adapters, numba, scipy.linalg, scipy.fft")
+                   "typer._adapters, numba, scipy.linalg")  # (no scipy.fft since stop 26)
 # a tree's frfid, run as the console script runs it; -P keeps the working folder off sys.path
 AS_SCRIPT = "import sys; from frfid_cli.app import main; sys.argv[0] = 'frfid'; main()"
 
