@@ -686,6 +686,7 @@ class WelchAccumulator:
         m, step = self.nperseg, self.step
         lc = self._carry.shape[1]
         # segments starting in the carried samples: from a small joined copy
+        pieces: list[tuple[list[np.ndarray], np.ndarray]] = []
         if lc:
             head = min(length, m)
             joined = np.concatenate(
@@ -694,14 +695,15 @@ class WelchAccumulator:
             n_join = (joined.shape[1] - m) // step + 1 if joined.shape[1] >= m else 0
             n_join = min(n_join, (lc - 1) // step + 1)
             if n_join > 0:
-                self._process([joined], np.arange(n_join) * step)
+                pieces.append(([joined], np.arange(n_join) * step))
             first = n_join * step - lc  # next segment start, relative to this chunk
         else:
             first = 0
         if first >= 0 and first + m <= length:
             n_seg = (length - first - m) // step + 1
-            self._process(list(blocks), first + np.arange(n_seg) * step)
+            pieces.append((list(blocks), first + np.arange(n_seg) * step))
             first += n_seg * step
+        self._process(pieces)  # the joined ones and the chunk's in the same batches
         # carry every sample from the next segment's start on
         start = lc + first  # in the joined (carry + chunk) coordinates
         if start < lc:
@@ -744,22 +746,37 @@ class WelchAccumulator:
                 bad = bad + np.sum(tail - tail, axis=1)
         return spread > 0, np.isfinite(bad)
 
-    def _process(self, blocks: list[np.ndarray], starts: np.ndarray) -> None:
-        """Window, transform and accumulate the segments at ``starts`` of ``blocks``.
+    def _process(self, pieces: list[tuple[list[np.ndarray], np.ndarray]]) -> None:
+        """Window, transform and accumulate the segments of ``pieces``, each ``(blocks,
+        starts)``: the segments at ``starts`` of those blocks, in order (the carried ones
+        first), cut into batches of up to ``segment_batch`` segments across the pieces (a
+        streamed chunk's segments that start in the carried samples join the chunk's
+        first batch instead of a batch of their own).
 
         The products of every batch are summed straight into the experiment's sums, which
         are laid out block by block of lines (one contiguous stream per block, in L2 while
         a batch is summed into it): nothing is rearranged per chunk; the estimate reads
-        that layout directly (:meth:`estimate_lines`)."""
+        that layout directly (:meth:`estimate_lines`). Each sum gets the segments in the
+        same order however they are cut into batches, so the same bits."""
+        total = sum(st.size for _, st in pieces)
         with _FEEDS:
             for e in range(self.n_exp):
-                for k0 in range(0, starts.size, self._batch):
-                    st = np.ascontiguousarray(starts[k0 : k0 + self._batch], dtype=np.int64)
-                    self._batch_products(blocks, e, st)
-                    self.n_segments += st.size if e == 0 else 0
+                for g0 in range(0, total, self._batch):
+                    g1 = min(total, g0 + self._batch)
+                    batch, off = [], 0
+                    for blocks, st in pieces:  # each piece's part of [g0, g1)
+                        lo, hi = max(g0, off), min(g1, off + st.size)
+                        if hi > lo:
+                            part = np.ascontiguousarray(st[lo - off : hi - off], dtype=np.int64)
+                            batch.append((blocks, part))
+                        off += st.size
+                    self._batch_products(batch, e, g1 - g0)
+                    self.n_segments += g1 - g0 if e == 0 else 0
 
-    def _batch_products(self, blocks: list[np.ndarray], e: int, starts: np.ndarray) -> None:
-        """Window, transform and accumulate one batch of experiment ``e``'s segments. With
+    def _batch_products(self, pieces: list[tuple[list[np.ndarray], np.ndarray]], e: int,
+                        n_seg: int) -> None:
+        """Window, transform and accumulate one batch of experiment ``e``'s segments (the
+        ``n_seg`` segments of ``pieces``, each ``(blocks, starts)``, in order). With
         :func:`fft_workers` threads and no other accumulator working, the segments of the
         window step (each thread checking into its own sums, added up after) and the line
         blocks of the products (disjoint parts of the accumulator) are shared among the
@@ -767,25 +784,31 @@ class WelchAccumulator:
         with any number of threads."""
         threads = self._workers if _KERNEL_THREADS is None else _KERNEL_THREADS
         threads = threads if _FEEDS.active == 1 else 1
-        buf = self._buffer(starts.size)
-        n_t = min(threads, starts.size)
-        cuts = [t * starts.size // n_t for t in range(n_t + 1)]
+        buf = self._buffer(n_seg)
+        n_t = min(threads, n_seg)
+        cuts = [t * n_seg // n_t for t in range(n_t + 1)]
         checks = np.zeros((n_t - 1, 2, self.n_channels))  # threads 1.. : their sums
         tasks = []
         for t, (k0, k1) in enumerate(zip(cuts[:-1], cuts[1:], strict=True)):
             spread, bad = (self._spread[e], self._bad[e]) if t == 0 else checks[t - 1]
-            task, ch = [], 0
-            for b in blocks:
-                src = b[e]
-                task.append((self._window_kernel, src, starts[k0:k1], self.window, self._tc,
-                             self._detrend, buf, ch, int(k0), self._ref[e], spread, bad))
-                ch += src.shape[1]
+            task, off = [], 0
+            for blocks, starts in pieces:  # this thread's segments of each piece
+                lo, hi = max(k0, off), min(k1, off + starts.size)
+                ch = 0
+                for b in blocks:
+                    src = b[e]
+                    if hi > lo:
+                        task.append((self._window_kernel, src, starts[lo - off : hi - off],
+                                     self.window, self._tc, self._detrend, buf, ch, int(lo),
+                                     self._ref[e], spread, bad))
+                    ch += src.shape[1]
+                off += starts.size
             tasks.append(task)
         _run(tasks, threads)
         if checks.size:
             self._spread[e] += checks[:, 0].sum(axis=0)
             self._bad[e] += checks[:, 1].sum(axis=0)
-        X = self._spectra(starts.size)
+        X = self._spectra(n_seg)
         rows, spec = buf.reshape(-1, self.nperseg), X.reshape(-1, self.n_f)
         n_r = min(self._workers, rows.shape[0])  # the FFT's threads (FRFID_FFT_WORKERS)
         cuts = [t * rows.shape[0] // n_r for t in range(n_r + 1)]
