@@ -29,6 +29,7 @@ import numpy as np
 
 from frfid.errors import FrfidError
 from frfid.fileformat import (
+    check_output,
     open_for_reading,
     read_json_attr,
     write_json_attr,
@@ -74,6 +75,7 @@ def write_results(
     metrics: Mapping[str, Mapping[str, Any]] | None = None,
     settings: Mapping[str, Any] | None = None,
     robot: str = "master+slave",
+    keep_unchanged: bool = False,
 ) -> bool:
     """Write (or atomically replace) a results file.
 
@@ -91,11 +93,14 @@ def write_results(
         How the run was made (rate, plant, seed, inputs...), JSON; root attr and per group.
     robot : str
         Root attr ``robot``.
+    keep_unchanged : bool
+        Leave an existing file that already holds these results untouched
+        (:func:`write_runs`).
 
     Returns
     -------
     bool
-        True when an existing file was replaced.
+        True when an existing file was replaced (or, with ``keep_unchanged``, kept).
 
     Raises
     ------
@@ -121,7 +126,7 @@ def write_results(
     settings = dict(settings or {})
     records = {env: stored_run(env, run, metrics.get(env, {}), settings)
                for env, run in runs.items()}
-    return write_runs(path, records, scenario, settings, robot)
+    return write_runs(path, records, scenario, settings, robot, keep_unchanged=keep_unchanged)
 
 
 def stored_run(environment: str, run: Any, metrics: Mapping[str, Any] | None = None,
@@ -143,14 +148,27 @@ def write_runs(
     scenario: str,
     settings: Mapping[str, Any] | None = None,
     robot: str = "master+slave",
+    keep_unchanged: bool = False,
 ) -> bool:
     """Write (or atomically replace) a results file from :class:`StoredRun` records (what
     :func:`read_results` returns); ``settings`` is the root attr.
 
+    With ``keep_unchanged``, an existing results file whose content equals what would be
+    written is left as it is (its bytes, inode and modification time): every dataset's
+    dtype, shape and values, every attribute and the members, compared as
+    :func:`frfid.fileformat.unchanged_by` compares (``created`` ignored), and the
+    ``diagnostics`` attrs equal but for the run's own timings (:data:`RUN_TIMINGS`: the
+    kept file holds the timings of the run that wrote it). This spares a re-run that
+    computes the same numbers (a warm ``frfid pipeline``) the gzip and write of ~20 MB
+    (0.7-1 s CPU). The new content is made in memory without compression and compared
+    with the file; a file that cannot be read or differs is written as without it (an
+    output that may not be replaced is refused as without it).
+    :func:`frfid.fileformat.file_version` before and after tells whether it was written.
+
     Returns
     -------
     bool
-        True when an existing file was replaced.
+        True when an existing file was replaced (or kept).
 
     Raises
     ------
@@ -166,19 +184,60 @@ def write_runs(
     path = Path(path)
     existed = path.exists()
 
-    def fill(f: h5py.File) -> None:
+    def fill(f: h5py.File, compress: bool = True) -> None:
         write_root_attrs(f, robot)
         f.attrs["kind"] = "results"
         f.attrs["scenario"] = scenario
         write_json_attr(f, "settings", _jsonable(dict(settings or {})))
         for env, rec in records.items():
-            _write_run(f.create_group(env), rec)
+            _write_run(f.create_group(env), rec, compress=compress)
 
+    if keep_unchanged and existed:
+        check_output(path, "results", force=True, option=str(path) + ":")
+        if _holds(path, fill):
+            return existed
     write_new_file(path, fill, force=True, kind="results")
     return existed
 
 
-def _write_run(g: h5py.Group, rec: StoredRun) -> None:
+#: ``diagnostics`` keys that time the run itself: they differ between two runs that
+#: compute the same numbers (:func:`write_runs`'s ``keep_unchanged`` does not compare them).
+RUN_TIMINGS = frozenset({"wall_time_s", "jit_load_s", "realtime_factor"})
+
+
+def _holds(path: Path, fill: Any) -> bool:
+    """Whether the results file ``path`` already holds what ``fill`` writes (see
+    :func:`write_runs`); False when it cannot be read or anything differs."""
+    import json
+    import uuid
+
+    from frfid.fileformat import _same_content
+
+    def untimed(text: Any) -> str:
+        d = json.loads(attr_text(text))
+        if not isinstance(d, dict):
+            raise ValueError("diagnostics: expected a JSON object")
+        # as JSON text: 1, 1.0 and true (or 0.0 and -0.0) are not the same
+        return json.dumps({k: v for k, v in d.items() if k not in RUN_TIMINGS})
+
+    try:
+        with open_for_reading(path) as src, h5py.File(
+                f"frfid-dry-{uuid.uuid4().hex}.h5", "w", driver="core",
+                backing_store=False) as mem:
+            fill(mem, compress=False)
+            for env in mem:
+                old, new = src.get(env), mem[env]
+                if not isinstance(old, h5py.Group) or "diagnostics" not in old.attrs:
+                    return False
+                if untimed(old.attrs["diagnostics"]) != untimed(new.attrs["diagnostics"]):
+                    return False
+                new.attrs["diagnostics"] = old.attrs["diagnostics"]  # equal but the timings
+            return _same_content(src, mem)
+    except Exception:  # noqa: BLE001 - unreadable or malformed: the ordinary write replaces it
+        return False
+
+
+def _write_run(g: h5py.Group, rec: StoredRun, compress: bool = True) -> None:
     for dpath, (attr, unit) in RESULT_DATASETS.items():
         value = getattr(rec, attr)
         if value is None:
@@ -187,8 +246,8 @@ def _write_run(g: h5py.Group, rec: StoredRun) -> None:
         arr = arr.astype(np.int8) if dpath == "contact" else arr.astype(float)
         # shuffle + gzip level 1: 12 % smaller and 30 % faster than level 4 alone
         # on the report's runs (noisy float64 compresses little at any level)
-        ds = g.create_dataset(dpath, data=arr, compression="gzip", compression_opts=1,
-                              shuffle=True)
+        ds = (g.create_dataset(dpath, data=arr, compression="gzip", compression_opts=1,
+                               shuffle=True) if compress else g.create_dataset(dpath, data=arr))
         ds.attrs["units"] = unit
     write_json_attr(g, "metrics", _jsonable(rec.metrics))
     write_json_attr(g, "settings", _jsonable(rec.settings))

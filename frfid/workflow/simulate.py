@@ -20,6 +20,7 @@ from typing import Any
 
 from frfid import defaults
 from frfid.errors import FrfidError
+from frfid.fileformat import file_version
 from frfid.h5check import in_check_session
 from frfid.progress import compile_notice
 from frfid.simulate.inputs import SimInputs, check_input_roles, has_group, read_stored_inputs
@@ -121,7 +122,11 @@ class SimulateStageResult:
     files : dict
         ``results`` and ``plots``.
     replaced : bool
-        An earlier results file was replaced.
+        An earlier results file was replaced (or kept, see ``rewritten``).
+    rewritten : bool
+        The results file was written. False when the earlier file already held the same
+        results (a re-run that computes the same numbers): the file and its modification
+        time are kept (:func:`frfid.simulate.store.write_runs`, ``keep_unchanged``).
     runs : dict
         ``{environment: frfid.simulate.SimResult}`` (not in the JSON).
     """
@@ -140,6 +145,7 @@ class SimulateStageResult:
     timing_all: dict[str, Any]
     files: dict[str, Any]
     replaced: bool
+    rewritten: bool = True
     runs: dict[str, Any] = field(default_factory=dict, repr=False)
 
     def to_json(self) -> dict[str, Any]:
@@ -160,6 +166,7 @@ class SimulateStageResult:
             "timing_all": self.timing_all,
             "files": self.files,
             "replaced": self.replaced,
+            "rewritten": self.rewritten,
         }
 
 
@@ -487,8 +494,16 @@ def run_simulate(
         "use_numba": o.use_numba, "inputs": inputs.sources,
     }
     robot = f"{inputs.master.name}+{inputs.slave.name}"
-    replaced = write_results(out_path, runs, scen.name, metrics, settings, robot=robot)
-    say(f"{o.stage}: wrote {out_path}" + (" (replaced the previous results)" if replaced else ""))
+    before = file_version(out_path) if out_path.exists() else None
+    replaced = write_results(out_path, runs, scen.name, metrics, settings, robot=robot,
+                             keep_unchanged=True)
+    rewritten = before is None or file_version(out_path) != before
+    if rewritten:
+        say(f"{o.stage}: wrote {out_path}"
+            + (" (replaced the previous results)" if replaced else ""))
+    else:
+        say(f"{o.stage}: kept {out_path} (the same results as the earlier run; file not "
+            "rewritten)")
     files: dict[str, Any] = {"results": str(out_path), "plots": []}
     if o.plots:
         from frfid.simulate.plots import plot_results
@@ -521,6 +536,7 @@ def run_simulate(
         },
         files=files,
         replaced=replaced,
+        rewritten=rewritten,
         runs=runs,
     )
 
