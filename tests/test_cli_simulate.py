@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from frfid.fileformat import write_new_file, write_root_attrs
+from frfid.fileformat import file_version, write_new_file, write_root_attrs
 from frfid.robots import load_robot
 from frfid.simulate import models_from_robots
 from frfid.simulate.store import read_results
@@ -168,6 +168,12 @@ def test_simulate_table_default_paths_and_replace(setup, tmp_path, monkeypatch) 
     assert again.exit_code == 0, again.stderr
     assert "replaced the previous results" in again.stderr
     assert not (tmp_path / "results" / "short_plots").exists()
+    # the same command again computes the same results: the file is kept, not rewritten
+    before = file_version(tmp_path / "results" / "short.h5")
+    kept = _run(*args, "--seed", "1")
+    assert kept.exit_code == 0, kept.stderr
+    assert "kept results/short.h5" in kept.stderr and "wrote" not in kept.stderr
+    assert file_version(tmp_path / "results" / "short.h5") == before
 
 
 def test_same_seed_same_numbers(setup, tmp_path) -> None:
