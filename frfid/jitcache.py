@@ -35,7 +35,9 @@ numba writes a cache entry as its index entry then its data file, each to a temp
 name replaced atomically (``os.replace``), and a reader that finds an index entry without
 its data file compiles: a process killed while compiling, or two processes compiling the
 same kernel at once, leave no half-written entry (the last writer's copy wins; a digest
-folder never holds another source's data files).
+folder never holds another source's data files). Two processes rarely compile the same
+kernel at once: the first to miss it holds a lock until it has saved it, and the others
+wait for that entry (:func:`_compile_once`).
 
 numba has no public API for this; the locator follows the documented
 ``numba.core.caching._CacheLocator`` interface (written by hand for that reason).
@@ -60,6 +62,8 @@ __all__ = [
     "NUMBA_ENABLED",
     "STALE_DAYS",
     "cache_root",
+    "COMPILE_WAIT_S",
+    "compile_wait_s",
     "compiled",
     "digest_sources",
     "file_groups",
@@ -464,6 +468,127 @@ def _unreadable_entry(cache: Any, exc: Exception) -> None:
     _UNREADABLE.append(str(index))
 
 
+#: Longest wait for another process's compile of a kernel before compiling it here, s
+#: (``FRFID_COMPILE_WAIT_S``; a cold simulator kernel took up to ~7 min of wall time on a
+#: loaded 2-core machine before stop 26).
+COMPILE_WAIT_S = 900.0
+_HELD: dict[str, int] = {}  # lock file -> open descriptor holding its flock (this process)
+
+
+def compile_wait_s() -> float:
+    """:data:`COMPILE_WAIT_S` or ``FRFID_COMPILE_WAIT_S`` (s, >= 0)."""
+    try:
+        return max(0.0, float(os.environ.get("FRFID_COMPILE_WAIT_S", COMPILE_WAIT_S)))
+    except ValueError:
+        return COMPILE_WAIT_S
+
+
+def _lock_path(cache: Any, sig: Any) -> Path | None:
+    """The lock file of one signature of a cached function: ``<its index file>.<12 hex
+    digits of the signature's sha256>.lock``, beside numba's index (``None`` for a cache
+    not laid out as numba 0.59-0.68's)."""
+    try:
+        index = Path(cache._cache_file._index_path)
+    except (AttributeError, TypeError):
+        return None
+    tag = hashlib.sha256(str(sig).encode()).hexdigest()[:12]
+    return index.with_name(f"{index.name}.{tag}.lock")
+
+
+def _try_lock(path: Path, wait_s: float) -> bool | None:
+    """Take the exclusive ``flock`` of ``path`` for this process (kept in :data:`_HELD`).
+
+    Returns True (taken at once), False (taken after another process released it: it
+    was compiling the function) or None (no lock: no ``fcntl``, the folder cannot hold
+    the file, already held here, or ``wait_s`` passed first).
+    """
+    key = str(path)
+    if key in _HELD:
+        return None
+    try:
+        import fcntl
+    except ImportError:  # not POSIX: compile without waiting (as before)
+        return None
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd = os.open(key, os.O_RDWR | os.O_CREAT, 0o644)
+    except OSError:
+        return None
+    waited = False
+    deadline = time.monotonic() + wait_s
+    while True:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            if time.monotonic() >= deadline:
+                os.close(fd)
+                return None
+            waited = True
+            time.sleep(0.05)
+            continue
+        except OSError:  # a file system without flock
+            os.close(fd)
+            return None
+        _HELD[key] = fd
+        return not waited
+
+
+def _unlock(path: Path | None) -> None:
+    fd = _HELD.pop(str(path), None) if path is not None else None
+    if fd is not None:
+        with suppress(OSError):
+            os.close(fd)  # releases the flock
+
+
+def _compile_once(cache_class: type, locator: type) -> None:
+    """One process compiles a kernel, the others wait for its cache entry.
+
+    numba compiles a function that its cache lacks in every process that asks for it: two
+    frfid runs started together on a machine that never ran frfid compiled the simulator
+    (~40 s of CPU each) twice, on the same two cores, and a kernel split over processes
+    (:mod:`frfid.precompile`: its order-4 robot period in one, the rest in another)
+    would be compiled again by the process that reaches it second. Here a cache miss of an
+    frfid kernel takes an exclusive ``flock`` on ``<index>.lock`` beside numba's index,
+    held until the entry is saved (``save_overload``): a process that finds it taken
+    waits (at most :func:`compile_wait_s`, polling), then loads the entry the other saved.
+    A process killed while compiling releases its lock with its descriptors (the waiter
+    then finds no entry and compiles); so does a process whose compile raised (at its
+    exit). No deadlock: a compile waits only for the functions (and signatures) it
+    calls (frfid's kernels do not recurse) and, inside one process, numba compiles one
+    function at a time (its global compiler lock, held here). Folders that cannot hold
+    the lock file, or systems without ``fcntl``, compile as before.
+    """
+    load, save = cache_class.load_overload, cache_class.save_overload
+
+    def load_overload(self, sig, target_context):  # noqa: ANN001, ANN202
+        impl = getattr(self, "_impl", None)
+        if not isinstance(getattr(impl, "locator", None), locator):
+            return load(self, sig, target_context)
+        hit = load(self, sig, target_context)
+        if hit is not None or not getattr(self, "_enabled", True):
+            return hit
+        path = _lock_path(self, sig)
+        if path is None:
+            return None
+        taken = _try_lock(path, compile_wait_s())
+        if taken is False:  # another process had it: its entry is there now (or it died)
+            hit = load(self, sig, target_context)
+            if hit is not None:
+                _unlock(path)
+        return hit  # None: compile, holding the lock until save_overload
+
+    def save_overload(self, sig, data):  # noqa: ANN001, ANN202
+        try:
+            save(self, sig, data)
+        finally:
+            impl = getattr(self, "_impl", None)
+            if isinstance(getattr(impl, "locator", None), locator):
+                _unlock(_lock_path(self, sig))
+
+    cache_class.load_overload = load_overload
+    cache_class.save_overload = save_overload
+
+
 def register() -> None:
     """Put frfid's numba kernels into the digest-keyed cache folders (idempotent; called
     by :func:`maybe_jit` and :func:`compiled` before any kernel is made)."""
@@ -495,5 +620,6 @@ def register() -> None:
     _REGISTERED.append(FrfidCacheLocator)
     _keep_running_when_unsaved(caching.Cache, FrfidCacheLocator)
     _load_without_refresh(caching.Cache, FrfidCacheLocator)
+    _compile_once(caching.Cache, FrfidCacheLocator)
     if os.environ.get("FRFID_NUMBA_USER_CACHE", "1") != "0":
         _prune(cache_root(), {folder_name(f) for f in KERNEL_SOURCES})
