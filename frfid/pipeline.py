@@ -241,17 +241,18 @@ def run_pipeline(
 
 def _start_background(say: Message) -> Any:
     """Start the simulator kernel's compile in a child process when numba's cache does
-    not hold it (:func:`frfid.precompile.start`; the child is killed if this process
-    exits first); say so."""
+    not hold it (:func:`frfid.precompile.start`: the child compiles the kernel and starts a
+    grandchild for its order-4 robot period; both exit if this process exits first); say
+    so."""
     from frfid.precompile import start
     from frfid.progress import KERNELS
 
     background = start()
     if background is not None:
         info = KERNELS["simulate"]
-        say(f"compiling {info.what} with numba in a background process while measuring, "
-            f"fitting and tuning: this happens once (the result is cached for later runs) "
-            f"and takes about {info.compile_s:.0f} s on an idle 2-core machine")
+        say(f"compiling {info.what} with numba in two background processes while "
+            f"measuring, fitting and tuning: this happens once (the result is cached for "
+            f"later runs) and takes about {info.compile_s:.0f} s on an idle 2-core machine")
     return background
 
 

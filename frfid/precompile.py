@@ -7,6 +7,13 @@ measures, fits and tunes, which do not need it, on the other core. Before simula
 parent waits for the child (:meth:`Background.wait`), then loads the kernel from the
 cache. numba's cache stays the one store: the child only fills it.
 
+The child splits the compile over the two cores: it starts a grandchild for the kernel's
+order-4 robot period (:func:`start_part`, ``python -m frfid.precompile period4``) and
+compiles the rest itself; when its compile reaches that period it waits for the
+grandchild's cache entry instead of compiling it again (:mod:`frfid.jitcache`: one
+process compiles a kernel, the others wait). ``frfid simulate`` on a cold cache starts the
+same part child and compiles the rest in its own process (docs/SIMULATE.md "Numba").
+
 Whatever happens to the child, the parent never hangs and never reads a half-written
 kernel: numba writes each cache file to a temporary name and renames it, and a cache entry
 whose data file is missing is compiled again. A child that fails, is killed or runs past
@@ -40,8 +47,10 @@ import threading
 import time
 from collections.abc import Callable, Mapping
 from pathlib import Path
+from typing import Any
 
-__all__ = ["Background", "background_enabled", "compile_simulator", "exit_with_parent", "start"]
+__all__ = ["PARTS", "Background", "background_enabled", "compile_part", "compile_simulator",
+           "exit_with_parent", "start", "start_part"]
 
 _OFF = ("0", "false", "no")
 # a child that has not finished after this long is killed (the parent then compiles):
@@ -180,6 +189,73 @@ def start(timeout_s: float = DEFAULT_TIMEOUT_S,
     return Background(proc, Path(name), timeout_s)
 
 
+#: The parts of the simulator kernel a child can compile on its own (``python -m
+#: frfid.precompile period4``): the order-4 robot period (the master's true plant), the
+#: largest piece that the kernel's other parts do not need (~9 s of the kernel's ~37 s of
+#: CPU, docs/SIMULATE.md "Numba"). The process compiling the kernel waits for it when it
+#: reaches it (frfid.jitcache: one process compiles a kernel, the others wait for its
+#: cache entry) and compiles the rest meanwhile, on the other core.
+PARTS = ("period4",)
+
+
+def start_part(part: str = "period4", timeout_s: float = DEFAULT_TIMEOUT_S,
+               state: Callable[[str], str] | None = None) -> Background | None:
+    """Start compiling one part of the simulator kernel (:data:`PARTS`) in a child, if
+    the kernel needs compiling and the part is not cached; ``None`` otherwise (as
+    :func:`start`). The caller compiles the kernel as before: its compile waits for the
+    child's part instead of compiling it too."""
+    if part not in PARTS:
+        raise ValueError(f"part {part!r}: expected one of {PARTS}")
+    if state is None:
+        from frfid.progress import kernel_state as state
+    if state("simulate") != "cold" or _part_cached(part):
+        return None
+    return start(timeout_s, state=lambda name: "cold",
+                 argv=[sys.executable, "-m", "frfid.precompile", part])
+
+
+def _part_dispatcher(part: str) -> Any:
+    from frfid.simulate import packed
+
+    return {"period4": packed.robot_period_4}[part]
+
+
+def _part_cached(part: str) -> bool:
+    """numba's cache index of the part's dispatcher exists (as progress.kernel_state)."""
+    try:
+        disp = _part_dispatcher(part)
+        return bool(disp.signatures) or Path(disp._cache._cache_file._index_path).is_file()
+    except (AttributeError, ImportError):
+        return True  # numba off or not inspectable: nothing to start
+
+
+def compile_part(part: str = "period4") -> float:
+    """Compile (or load) one part (:data:`PARTS`) in this process, for the argument types
+    the kernel calls it with (a record of the built-in master, the report scenario's
+    settings); returns seconds. tests/test_precompile.py checks that a run afterwards
+    adds no signature."""
+    import numpy as np
+
+    from frfid.robots import load_robot
+    from frfid.simulate import load_scenario, models_from_robots
+    from frfid.simulate.engine import _prepare_run
+    from frfid.simulate.packed import pack_robot, record_size
+    from frfid.simulate.plant import ENV_HOLONOMIC, companion_form
+
+    t0 = time.perf_counter()
+    master, slave = load_robot("master"), load_robot("slave")
+    run = _prepare_run(load_scenario("report"), master, slave,
+                       models_from_robots(master, slave), "impedance", "true", 1000.0, 0,
+                       0.002)
+    pa, x = run.master, run.state.x_master
+    R = np.zeros(record_size(x.shape[1]))
+    pack_robot(R, pa, x, run.state.rs_master, run.settings.env, companion_form(pa.A, pa.B))
+    st = run.settings
+    _part_dispatcher(part)(R, st.dt / st.substeps, 0, pa.kin_model, st.env_mode,
+                           st.env_mode == ENV_HOLONOMIC, 0)
+    return time.perf_counter() - t0
+
+
 def compile_simulator() -> float:
     """Compile (or load) the simulator kernel in this process, as a run does: a run of
     the built-in scenario's first sample with the built-in robots, whose arrays have the
@@ -213,5 +289,12 @@ def exit_with_parent(environ: Mapping[str, str] = os.environ) -> None:
 
 if __name__ == "__main__":  # the child of start()
     exit_with_parent()
+    if len(sys.argv) > 1:  # a part (start_part)
+        compile_part(sys.argv[1])
+        sys.exit(0)
+    # the whole kernel (start), its order-4 robot period in a grandchild meanwhile
+    part = start_part()
     compile_simulator()
+    if part is not None:
+        part.wait()
     sys.exit(0)

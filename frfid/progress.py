@@ -62,7 +62,10 @@ class KernelInfo:
 KERNELS: dict[str, KernelInfo] = {
     # measured on the 2-core development machine, fresh NUMBA_CACHE_DIR (see docs)
     "rig": KernelInfo("the closed-loop rig kernel (measure)", 10.0),
-    "simulate": KernelInfo("the teleoperation simulator kernel (simulate)", 90.0),
+    # stop 26: the kernel for the built-in state orders only, its order-4 robot period in
+    # a second process (frfid.precompile): the critical process 0.59x the CPU of stop 25's
+    # one-process compile (49 s against 83 s at load 5.5-6); stop 25's estimate was 90 s
+    "simulate": KernelInfo("the teleoperation simulator kernel (simulate)", 50.0),
 }
 
 

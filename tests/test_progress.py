@@ -71,7 +71,7 @@ def test_format_elapsed() -> None:
 @pytest.mark.parametrize(
     ("state", "fragments"),
     [
-        ("cold", ("compiling the teleoperation simulator kernel", "once", "about 90 s")),
+        ("cold", ("compiling the teleoperation simulator kernel", "once", "about 50 s")),
         ("cached", ("loading the teleoperation simulator kernel", "cache")),
         ("unknown", ("compiling (or loading)", "once")),
     ],

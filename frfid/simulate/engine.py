@@ -105,9 +105,11 @@ from frfid.simulate.packed import (
     RD_STARTS,
     RD_VIOLATION,
     STATE_LIMIT,
+    STD_ORDERS,
     _pack,
     record_size,
     robot_period,
+    robot_period_std,
 )
 from frfid.simulate.plant import (
     ENV_ALPHA,
@@ -378,6 +380,13 @@ class Scratch(NamedTuple):
     m2s: np.ndarray
     s2m: np.ndarray
     trig: np.ndarray
+
+
+def kernel_orders(nx_master: int, nx_slave: int) -> bool | None:
+    """The kernel's ``orders`` argument: ``None`` when both state orders are in
+    :data:`frfid.simulate.packed.STD_ORDERS` (the kernel compiled with the two
+    order-specific robot periods only), else ``True`` (with the generic one)."""
+    return None if nx_master in STD_ORDERS and nx_slave in STD_ORDERS else True
 
 
 def _scratch(nx_master: int, nx_slave: int) -> Scratch:
@@ -672,7 +681,7 @@ def _fresh_start(scratch, master, slave, xm, xs, rsm, rss, diag, env):
 
 @maybe_jit(refcounts=False, contract=True)
 def _kernel(k_start, k_stop, epoch, settings, master, slave, ctrl, signals, state, out,
-            channel, scratch):
+            channel, scratch, orders):
     """Run samples k_start..k_stop-1 (the groups: see the module docstring).
 
     Every ``epoch`` samples from k_start the working arrays start afresh
@@ -829,8 +838,15 @@ def _kernel(k_start, k_stop, epoch, settings, master, slave, ctrl, signals, stat
         for i in range(3):
             rec_m[R_U + i] = u_m[i]
             rec_s[R_U + i] = tau_s[i]
-        am, fm_end = robot_period(rec_m, h, substeps, mmodel, env_mode, holonomic, am, nxm)
-        as_, fs_end = robot_period(rec_s, h, substeps, smodel, env_mode, holonomic, as_, nxs)
+        if orders is None:  # numba compiles one branch, by the argument's type
+            am, fm_end = robot_period_std(rec_m, h, substeps, mmodel, env_mode, holonomic, am,
+                                          nxm)
+            as_, fs_end = robot_period_std(rec_s, h, substeps, smodel, env_mode, holonomic,
+                                           as_, nxs)
+        else:
+            am, fm_end = robot_period(rec_m, h, substeps, mmodel, env_mode, holonomic, am, nxm)
+            as_, fs_end = robot_period(rec_s, h, substeps, smodel, env_mode, holonomic, as_,
+                                       nxs)
         # the states stay in the records (unpacked into xm, xs by _records_to_state)
         if rec_m[R_STATE_OK] == 0.0 or not (abs(fm_end) < MAX_FORCE_N):
             _records_to_state(rec_m, rec_s, xm, xs, rsm, rss, diag)
@@ -1216,7 +1232,8 @@ def _run_chunks(run: _Run, kernel: Callable, chunk: int, environment: str,
     # zero-sample call does that up front so that the wall time measures the simulation.
     scratch = _scratch(*nx)
     compile0 = time.perf_counter()
-    kernel(0, 0, chunk, *args, scratch)
+    orders = kernel_orders(*nx)
+    kernel(0, 0, chunk, *args, scratch, orders)
     compile_s = time.perf_counter() - compile0
     wall0 = time.perf_counter()
     # several epochs a call: a call costs ~35 us of dispatch (numba reads the types of its
@@ -1225,7 +1242,7 @@ def _run_chunks(run: _Run, kernel: Callable, chunk: int, environment: str,
     k = 0
     while k < n:
         k_stop = min(n, k + step)
-        status, k_fail, value = kernel(k, k_stop, chunk, *args, scratch)
+        status, k_fail, value = kernel(k, k_stop, chunk, *args, scratch, orders)
         if status != OK:
             _raise_failure(status, int(k_fail), float(value), run, environment)
         k = k_stop

@@ -78,6 +78,10 @@ __all__ = [
     "pack_robot",
     "record_size",
     "robot_period",
+    "robot_period_2",
+    "robot_period_4",
+    "robot_period_std",
+    "STD_ORDERS",
 ]
 
 # the scalar helpers, compiled here with fused multiply-adds like this module's code
@@ -517,3 +521,32 @@ def robot_period(R, h, substeps, model, env_mode, holonomic, active, nx):
     if nx == 2:
         return _period(R, h, substeps, model, env_mode, holonomic, active, 2)
     return _period(R, h, substeps, model, env_mode, holonomic, active, nx)
+
+
+# The state orders of frfid's joint models (the built-in robots' true plants: master 4,
+# slave 2; a fitted model: 2) each as their own top-level kernel: the simulator kernel
+# compiled for these orders (engine._kernel's ``orders`` None) calls only these two, so
+# the generic copy of robot_period (any other order) is compiled only for a run that
+# needs it, and the two compile apart (in two processes at once: frfid.precompile).
+@maybe_jit(refcounts=False, contract=True)
+def robot_period_4(R, h, substeps, model, env_mode, holonomic, active):
+    """:func:`robot_period` for state order 4."""
+    return _period(R, h, substeps, model, env_mode, holonomic, active, 4)
+
+
+@maybe_jit(refcounts=False, contract=True)
+def robot_period_2(R, h, substeps, model, env_mode, holonomic, active):
+    """:func:`robot_period` for state order 2."""
+    return _period(R, h, substeps, model, env_mode, holonomic, active, 2)
+
+
+@maybe_jit(inline=True)
+def robot_period_std(R, h, substeps, model, env_mode, holonomic, active, nx):
+    """:func:`robot_period` for state order 4 or 2 (any other order: 2's code, wrong):
+    the kernel for frfid's joint models (:data:`STD_ORDERS`)."""
+    if nx == 4:
+        return robot_period_4(R, h, substeps, model, env_mode, holonomic, active)
+    return robot_period_2(R, h, substeps, model, env_mode, holonomic, active)
+
+
+STD_ORDERS = (2, 4)  # the state orders robot_period_std runs

@@ -467,6 +467,27 @@ def run_simulate(
         o.scenario, envs, rate_hz=o.rate_hz, seed=o.seed, out=path, plot_dir=o.plot_dir,
         plots=o.plots, master_path=o.master_path, slave_path=o.slave_path,
     )
+    # a cold kernel: its order-4 robot period compiles in a child meanwhile (the kernel's
+    # compile below waits for it instead of compiling it too; frfid.precompile)
+    part = _start_part() if o.use_numba else None
+    try:
+        return _run_simulate(o, envs, scen, out_path, pdir, say, progress)
+    finally:
+        if part is not None:
+            part.stop()
+
+
+def _start_part() -> Any:
+    from frfid.precompile import start_part
+
+    try:
+        return start_part()
+    except Exception:  # noqa: BLE001 - a helper process must never break the stage
+        return None
+
+
+def _run_simulate(o: SimulateOptions, envs: tuple, scen: Any, out_path: Path, pdir: Path,
+                  say: Message, progress: Progress | None) -> SimulateStageResult:
     inputs = gather_inputs(
         o.master_path, o.slave_path, bandwidth_hz=o.bandwidth_hz, duration_s=o.duration_s,
         seed=o.seed, message=say, progress=sub_progress(progress, 0.0, 0.3),
