@@ -22,6 +22,10 @@ each a fresh process:
   venv's first command is ``frfid simulate`` (on the files the runs before wrote), timed
   beside the same command of this install (warm).
 
+Then ``frfid simulate`` on those files with a second empty cache (cold: the kernel compiles
+in that process, its order-4 robot period in a child meanwhile) beside the same command
+warm.
+
 Prints wall time of the whole process and each stage's time beside each other, and
 cold / warm. The measurement length is 10 s per joint instead of the default 100 s to keep
 the benchmark short; the compile times do not depend on it.
@@ -90,13 +94,21 @@ def main(argv: list[str] | None = None) -> list[dict]:
         for name, force in (("cold", True), ("warm", True), ("rerun", False)):
             runs[name] = _run(folder, cache, force)
             print(f"  {name}: {runs[name][0]:.1f} s", flush=True)
+        # frfid simulate on a machine that never ran frfid (its inputs exist): the kernel
+        # compiles in this process (its order-4 robot period in a child meanwhile)
+        cold_sim = Path(tmp) / "numba-cache-simulate"
+        cold_sim.mkdir()
+        sims = {"cold": _run(folder, cold_sim, False, args=SIMULATE)[0],
+                "warm": _run(folder, cache, False, args=SIMULATE)[0]}
+        print(f"  frfid simulate cold (fresh numba cache): {sims['cold']:.1f} s; warm: "
+              f"{sims['warm']:.1f} s", flush=True)
         if "--no-venv" not in argv:
             t0 = time.perf_counter()
             python = _new_venv(Path(tmp) / "venv")
             print(f"  new venv created and frfid installed in it: "
                   f"{time.perf_counter() - t0:.1f} s (not counted)", flush=True)
-            sims = {"new venv": _run(folder, cache, False, python, SIMULATE)[0],
-                    "warm": _run(folder, cache, False, args=SIMULATE)[0]}
+            sims["new venv"] = _run(folder, cache, False, python, SIMULATE)[0]
+            sims["warm"] = min(sims["warm"], _run(folder, cache, False, args=SIMULATE)[0])
             print(f"  frfid simulate, the new venv's first command: {sims['new venv']:.1f} s;"
                   f" warm (this install): {sims['warm']:.1f} s", flush=True)
             runs["new venv"] = _run(folder, cache, True, python)
@@ -124,7 +136,9 @@ def main(argv: list[str] | None = None) -> list[dict]:
     print("baseline: warm (same work, numba cache filled); cold = fresh NUMBA_CACHE_DIR; "
           "new venv = a new venv and install, the cache of the earlier install")
     rows = [{"task": "pipeline cold (fresh numba cache)", "frfid": runs["cold"][0],
-             "baseline": runs["warm"][0], "baseline_name": "warm"}]
+             "baseline": runs["warm"][0], "baseline_name": "warm"},
+            {"task": "simulate cold (fresh numba cache)", "frfid": sims["cold"],
+             "baseline": sims["warm"], "baseline_name": "warm"}]
     if venv:
         rows.append({"task": "pipeline first run in a new venv", "frfid": runs["new venv"][0],
                      "baseline": runs["warm"][0], "baseline_name": "warm",
