@@ -115,4 +115,6 @@ def test_the_precompiled_part_has_the_kernels_argument_types():
     assert len(before) == 1
     run_scenario(REPORT, MASTER, SLAVE, MODELS, "holonomic", duration_s=0.05)
     assert packed.robot_period_4.signatures == before
-    assert len(packed.robot_period_2.signatures) == 1
+    # robot_period_2 is compiled in this process only with the kernel: 0 when the kernel
+    # came from numba's cache (saved by another test process), never a second variant
+    assert len(packed.robot_period_2.signatures) <= 1
