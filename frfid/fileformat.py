@@ -56,7 +56,6 @@ from frfid.inputkind import read_input_kind
 from frfid.util import json_default
 
 __all__ = [
-    "file_version",
     "FORMAT_NAME",
     "FORMAT_VERSION",
     "LOCK_TIMEOUT_S",
@@ -66,11 +65,13 @@ __all__ = [
     "content_stamp",
     "feed_content",
     "file_kind",
+    "file_version",
     "install_signal_handlers",
     "locked",
+    "mark_format_version",
+    "memory_file",
     "open_for_reading",
     "os_error_reason",
-    "mark_format_version",
     "read_frf",
     "read_frf_units",
     "read_json_attr",
@@ -828,6 +829,15 @@ def content_stamp(source: str | Path | h5py.Group, groups: tuple[str, ...] = ("f
     return h.hexdigest()
 
 
+def memory_file() -> h5py.File:
+    """A new empty HDF5 file in memory only (never written to disk), for dry runs whose
+    content is compared with a file's (:func:`unchanged_by`, the results store)."""
+    import uuid
+
+    return h5py.File(f"frfid-dry-{uuid.uuid4().hex}.h5", "w", driver="core",
+                     backing_store=False)
+
+
 def unchanged_by(path: str | Path, change: Callable[[h5py.File], None]) -> bool:
     """Whether ``change`` would leave the file's content as it is (see :func:`update_file`'s
     ``keep_unchanged``): ``change`` runs on an in-memory copy of every group and attribute
@@ -836,11 +846,7 @@ def unchanged_by(path: str | Path, change: Callable[[h5py.File], None]) -> bool:
     False when ``change`` needs what the copy leaves out (it raises there; the ordinary
     update then runs it on the whole file) or when anything differs.
     """
-    import uuid
-
-    with open_for_reading(path) as src, h5py.File(
-            f"frfid-dry-{uuid.uuid4().hex}.h5", "w", driver="core",
-            backing_store=False) as mem:
+    with open_for_reading(path) as src, memory_file() as mem:
         for key, value in src.attrs.items():
             mem.attrs[key] = value
         for name in src:
@@ -871,26 +877,29 @@ def _same_children(a: h5py.Group, b: h5py.Group, names: list[str]) -> bool:
     links either; in the dry run's copy a link into ``/experiment`` dangles)."""
     for n in names:
         la, lb = a.get(n, getlink=True), b.get(n, getlink=True)
-        if type(la) is not h5py.HardLink or type(lb) is not h5py.HardLink:
-            if type(la) is not type(lb) or (getattr(la, "path", None), getattr(
-                    la, "filename", None)) != (getattr(lb, "path", None),
-                                               getattr(lb, "filename", None)):
-                return False
-        elif not _same_member(a[n], b[n]):
+        if _link_key(la) != _link_key(lb):
+            return False
+        if type(la) is h5py.HardLink and not _same_member(a[n], b[n]):
             return False
     return True
+
+
+def _link_key(link: Any) -> tuple:
+    """A link as compared: its kind, and for a soft or external link where it points."""
+    return type(link), getattr(link, "path", None), getattr(link, "filename", None)
 
 
 def _same_member(a: Any, b: Any) -> bool:
     """One member of :func:`_same_content`: a group's attributes and members, a dataset's
     attributes and value (:func:`_same_value`), a named datatype's attributes and type."""
-    if type(a) is not type(b) or not _same_attrs(a, b):
+    if type(a) is not type(b):
+        return False
+    if isinstance(a, h5py.Group):
+        return _same_content(a, b)
+    if not _same_attrs(a, b):
         return False
     if isinstance(a, h5py.Dataset):
         return _same_value(a[()], b[()])
-    if isinstance(a, h5py.Group):
-        names = sorted(a)
-        return names == sorted(b) and _same_children(a, b, names)
     return isinstance(a, h5py.Datatype) and a.dtype == b.dtype
 
 

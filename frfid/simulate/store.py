@@ -209,9 +209,8 @@ def _holds(path: Path, fill: Any) -> bool:
     """Whether the results file ``path`` already holds what ``fill`` writes (see
     :func:`write_runs`); False when it cannot be read or anything differs."""
     import json
-    import uuid
 
-    from frfid.fileformat import _same_content
+    from frfid.fileformat import _same_content, memory_file
 
     def untimed(text: Any) -> str:
         d = json.loads(attr_text(text))
@@ -221,9 +220,7 @@ def _holds(path: Path, fill: Any) -> bool:
         return json.dumps({k: v for k, v in d.items() if k not in RUN_TIMINGS})
 
     try:
-        with open_for_reading(path) as src, h5py.File(
-                f"frfid-dry-{uuid.uuid4().hex}.h5", "w", driver="core",
-                backing_store=False) as mem:
+        with open_for_reading(path) as src, memory_file() as mem:
             fill(mem, compress=False)
             for env in mem:
                 old, new = src.get(env), mem[env]
