@@ -195,7 +195,8 @@ def start(timeout_s: float = DEFAULT_TIMEOUT_S,
 #: CPU, docs/SIMULATE.md "Numba"). The process compiling the kernel waits for it when it
 #: reaches it (frfid.jitcache: one process compiles a kernel, the others wait for its
 #: cache entry) and compiles the rest meanwhile, on the other core.
-PARTS = ("period4",)
+_PART_KERNELS = {"period4": "robot_period_4"}  # part -> its frfid.simulate.packed kernel
+PARTS = tuple(_PART_KERNELS)
 
 
 def start_part(part: str = "period4", timeout_s: float = DEFAULT_TIMEOUT_S,
@@ -217,16 +218,19 @@ def start_part(part: str = "period4", timeout_s: float = DEFAULT_TIMEOUT_S,
 def _part_dispatcher(part: str) -> Any:
     from frfid.simulate import packed
 
-    return {"period4": packed.robot_period_4}[part]
+    return getattr(packed, _PART_KERNELS[part])
 
 
 def _part_cached(part: str) -> bool:
-    """numba's cache index of the part's dispatcher exists (as progress.kernel_state)."""
+    """The part's kernel is compiled or in numba's cache (progress.dispatcher_state); also
+    True when numba is off or its cache cannot be inspected: nothing to start."""
+    from frfid.progress import dispatcher_state
+
     try:
         disp = _part_dispatcher(part)
-        return bool(disp.signatures) or Path(disp._cache._cache_file._index_path).is_file()
-    except (AttributeError, ImportError):
-        return True  # numba off or not inspectable: nothing to start
+    except ImportError:
+        return True
+    return dispatcher_state(disp) != "cold"
 
 
 def compile_part(part: str = "period4") -> float:

@@ -38,6 +38,7 @@ __all__ = [
     "is_compile_notice",
     "default_interval_s",
     "format_elapsed",
+    "dispatcher_state",
     "kernel_state",
 ]
 
@@ -104,8 +105,12 @@ def kernel_state(name: str) -> str:
         path, ``FRFID_NO_NUMBA=1``).
     """
     disp = _dispatcher(name)
-    if disp is None:
-        return "disabled"
+    return "disabled" if disp is None else dispatcher_state(disp)
+
+
+def dispatcher_state(disp: Any) -> str:
+    """:func:`kernel_state` of one numba dispatcher: ``"ready"``, ``"cached"``, ``"cold"``
+    or ``"unknown"`` (not a dispatcher whose cache can be inspected)."""
     if getattr(disp, "signatures", None):
         return "ready"
     try:
