@@ -846,9 +846,7 @@ class WelchAccumulator:
         it to the system)."""
         size = self.n_channels * self._batch * self.nperseg
         if self._flat is None or self._flat.size != size:
-            self._flat = _reused("buffer", size)
-            self._flat = np.empty(size) if self._flat is None else self._flat
-            self._blocks["buffer"] = self._flat
+            self._flat = self._spare_block("buffer", size)
         return self._flat[: self.n_channels * n_seg * self.nperseg].reshape(
             self.n_channels, n_seg, self.nperseg)
 
@@ -857,11 +855,18 @@ class WelchAccumulator:
         :meth:`_buffer` (numpy's rfft writes into it: no fresh array per batch)."""
         size = 2 * self.n_channels * self._batch * self.n_f
         if self._spec is None or self._spec.size != size:
-            self._spec = _reused("spectra", size)
-            self._spec = np.empty(size) if self._spec is None else self._spec
-            self._blocks["spectra"] = self._spec
+            self._spec = self._spare_block("spectra", size)
         return self._spec[: 2 * self.n_channels * n_seg * self.n_f].view(np.complex128).reshape(
             self.n_channels, n_seg, self.n_f)
+
+    def _spare_block(self, kind: str, size: int) -> np.ndarray:
+        """A flat float64 block of ``size`` for this accumulator: a spare one of ``kind``
+        given back by a collected accumulator, else a new one; kept in ``_blocks`` so that
+        it is given back in turn."""
+        block = _reused(kind, size)
+        block = np.empty(size) if block is None else block
+        self._blocks[kind] = block
+        return block
 
     def estimate_lines(
         self, n_in: int, order: np.ndarray, first_line: int, n_eff: float
